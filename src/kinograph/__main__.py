@@ -1,0 +1,3 @@
+from kinograph.cli import main
+
+main()

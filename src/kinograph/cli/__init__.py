@@ -1,0 +1,67 @@
+"""The ``kinograph`` command. Each stage registers its commands from its own module here.
+
+Errors: any :class:`kinograph.errors.KinographError` becomes one line on stderr and exit 2.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+# Our linear algebra is many small problems: OpenBLAS threads only add contention on small
+# machines (measured 10-100x slower 1800x9 SVDs on a loaded 2-core box). Must precede numpy.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import typer
+
+app = typer.Typer(
+    name="kinograph",
+    help="Learn kinematic models of articulated objects from narrated RGB-D demonstrations.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+bench_app = typer.Typer(help="Benchmarks that print tables (speed, memory, accuracy).", no_args_is_help=True)
+app.add_typer(bench_app, name="bench")
+
+
+def console(stderr: bool = False):
+    """A rich Console that keeps tables readable when output is piped (no 80-column squeeze)."""
+    from rich.console import Console
+
+    c = Console(stderr=stderr)
+    if not c.is_terminal:
+        c = Console(stderr=stderr, width=160)
+    return c
+
+
+# Command modules register themselves on `app` / `bench_app` when imported.
+from kinograph.cli import kinematics as _kinematics  # noqa: E402,F401
+from kinograph.cli import sim as _sim  # noqa: E402,F401
+from kinograph.cli import vision as _vision  # noqa: E402,F401
+from kinograph.cli import language as _language  # noqa: E402,F401
+
+
+def main(argv: list[str] | None = None) -> None:
+    from kinograph.errors import KinographError
+
+    try:
+        app(args=argv, standalone_mode=False)
+    except KinographError as err:
+        print(f"kinograph: {err}", file=sys.stderr)
+        sys.exit(2)
+    except typer.Exit as e:
+        sys.exit(e.exit_code)
+    except typer.Abort:
+        print("kinograph: aborted", file=sys.stderr)
+        sys.exit(130)
+    except KeyboardInterrupt:
+        print("kinograph: interrupted", file=sys.stderr)
+        sys.exit(130)
+    except Exception as e:  # click usage errors and the like
+        import click
+
+        if isinstance(e, click.exceptions.ClickException):
+            e.show()
+            sys.exit(e.exit_code)
+        raise

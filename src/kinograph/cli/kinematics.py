@@ -1,0 +1,215 @@
+"""CLI commands of the kinematics stage: ``fit``, ``structure`` and ``bench fit``."""
+
+from __future__ import annotations
+
+import json
+import sys
+import warnings
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from kinograph.cli import app, bench_app, console as make_console
+
+SIGMA_POS_HELP = "Position noise σ in metres (default 0.01; 'auto' estimates it from the track)."
+SIGMA_ROT_HELP = "Orientation noise σ in radians (default 0.05; 'auto' estimates it from the track)."
+
+
+def _sigma(value: str | None, default: float, name: str) -> float | None:
+    from kinograph.errors import InputError
+
+    if value is None:
+        return default
+    if value.strip().lower() == "auto":
+        return None
+    try:
+        v = float(value)
+    except ValueError:
+        raise InputError(f"{name}: expected a number or 'auto', got {value!r}") from None
+    if not np.isfinite(v) or v <= 0:
+        raise InputError(f"{name}: must be a positive number, got {value!r}")
+    return v
+
+
+def _read_tracks(files: list[Path]):
+    from kinograph.io.tracks import read_track
+
+    tracks = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for f in files:
+            tracks.append(read_track(f))
+    for w in caught:
+        print(f"kinograph: warning: {w.message}", file=sys.stderr)
+    return tracks
+
+
+def _fmt_vec(v) -> str:
+    return "[" + ", ".join(f"{x:+.3f}" for x in v) + "]"
+
+
+def _fmt_range(kind: str, r) -> str:
+    if kind == "revolute":
+        return f"{np.degrees(r[0]):.1f}° … {np.degrees(r[1]):.1f}°"
+    if kind == "prismatic":
+        return f"{r[0]:.3f} … {r[1]:.3f} m"
+    return "—"
+
+
+@app.command()
+def fit(
+    files: list[Path] = typer.Argument(..., help="Track files (.log/.txt: 3 or 7 numbers a line; .csv; .json)."),
+    as_json: bool = typer.Option(False, "--json", help="Print a JSON list, one object per file."),
+    sigma_pos: Optional[str] = typer.Option(None, "--sigma-pos", help=SIGMA_POS_HELP, metavar="M"),
+    sigma_rot: Optional[str] = typer.Option(None, "--sigma-rot", help=SIGMA_ROT_HELP, metavar="RAD"),
+    seed: int = typer.Option(0, help="Seed of the sample-consensus sampler."),
+) -> None:
+    """Fit rigid, prismatic and revolute models to each track and select the one with the lowest BIC.
+
+    Each file is one track (the motion of a part relative to a static frame). Axes and origins are in
+    the file's frame; ranges in metres (prismatic) or radians (revolute; degrees in the table).
+    """
+    from kinograph.kinematics import FitConfig, fit_all
+
+    cfg = FitConfig(
+        sigma_pos=_sigma(sigma_pos, FitConfig.sigma_pos, "--sigma-pos"),
+        sigma_rot=_sigma(sigma_rot, FitConfig.sigma_rot, "--sigma-rot"),
+        seed=seed,
+    )
+    tracks = _read_tracks(files)
+    results = []
+    for f, t in zip(files, tracks):
+        sel = fit_all(t, cfg)
+        results.append((f, t, sel))
+    if as_json:
+        out = []
+        for f, t, sel in results:
+            b = sel.best
+            out.append(
+                {
+                    "file": str(f),
+                    "n": len(t),
+                    "full_pose": t.has_orientation,
+                    "type": b.type,
+                    "axis": b.axis.tolist(),
+                    "origin": b.origin.tolist(),
+                    "range": list(b.range),
+                    "radius": b.params.get("radius"),
+                    "bic": {k: m.bic for k, m in sel.models.items()},
+                    "log_likelihood": {k: m.log_likelihood for k, m in sel.models.items()},
+                    "models": {
+                        k: {
+                            "k": m.k,
+                            "n_used": m.n,
+                            "axis": m.axis.tolist(),
+                            "origin": m.origin.tolist(),
+                            "range": list(m.range),
+                            "outlier_ratio": m.outlier_ratio,
+                            "pos_error": m.pos_error,
+                            "rot_error": None if not np.isfinite(m.rot_error) else m.rot_error,
+                        }
+                        for k, m in sel.models.items()
+                    },
+                    "sigma_pos": b.sigma_pos,
+                    "sigma_rot": b.sigma_rot,
+                }
+            )
+        typer.echo(json.dumps(out, indent=2))
+        return
+    console = make_console()
+    table = Table(title="kinograph fit — lowest BIC wins", show_lines=False)
+    for col in ("file", "n", "type", "axis", "origin", "range", "BIC rigid", "BIC prism.", "BIC revol.", "pos err"):
+        table.add_column(col, justify="right" if col.startswith(("n", "BIC", "pos")) else "left")
+    for f, t, sel in results:
+        b = sel.best
+        bics = [sel.models[k].bic for k in ("rigid", "prismatic", "revolute")]
+        table.add_row(
+            str(f),
+            str(len(t)),
+            f"[bold]{b.type}[/bold]",
+            _fmt_vec(b.axis) if b.type != "rigid" else "—",
+            _fmt_vec(b.origin),
+            _fmt_range(b.type, b.range),
+            *[f"{x:.1f}" for x in bics],
+            f"{1000 * b.pos_error:.1f} mm",
+        )
+    console.print(table)
+
+
+@app.command()
+def structure(
+    files: list[Path] = typer.Argument(..., help="K synchronized part tracks, one per file, all of the same length."),
+    as_json: bool = typer.Option(False, "--json", help="Print the kinematic graph as JSON."),
+    sigma_pos: Optional[str] = typer.Option(None, "--sigma-pos", help=SIGMA_POS_HELP, metavar="M"),
+    sigma_rot: Optional[str] = typer.Option(None, "--sigma-rot", help=SIGMA_ROT_HELP, metavar="RAD"),
+    seed: int = typer.Option(0, help="Seed of the sample-consensus sampler."),
+) -> None:
+    """Select the kinematic structure of K parts: every pair fitted, minimum spanning tree over −log p.
+
+    Parts are named after the file names (without extension). A part named ``background`` is the root.
+    Axes and origins are in the frame of the input tracks, at the first frame.
+    """
+    from kinograph.errors import InputError
+    from kinograph.kinematics import FitConfig, select_structure
+
+    if len(files) < 2:
+        raise InputError("structure needs at least 2 track files (one per part)")
+    cfg = FitConfig(
+        sigma_pos=_sigma(sigma_pos, FitConfig.sigma_pos, "--sigma-pos"),
+        sigma_rot=_sigma(sigma_rot, FitConfig.sigma_rot, "--sigma-rot"),
+        seed=seed,
+    )
+    tracks = _read_tracks(files)
+    lengths = {str(f): len(t) for f, t in zip(files, tracks)}
+    if len(set(lengths.values())) > 1:
+        first = str(files[0])
+        odd = next(k for k, v in lengths.items() if v != lengths[first])
+        raise InputError(f"{odd}: has {lengths[odd]} poses but {first} has {lengths[first]}; part tracks must be synchronized")
+    names: list[str] = []
+    for f in files:
+        base = f.stem
+        name, i = base, 2
+        while name in names:
+            name, i = f"{base}_{i}", i + 1
+        names.append(name)
+    graph = select_structure(dict(zip(names, tracks)), cfg, frame="input")
+    if as_json:
+        typer.echo(json.dumps(graph.to_dict(with_q=False), indent=2))
+        return
+    console = make_console()
+    table = Table(title=f"kinograph structure — {len(names)} parts, root {graph.joints[0].parent if graph.joints else names[0]}")
+    for col in ("parent", "child", "type", "axis", "origin", "range", "BIC rigid", "BIC prism.", "BIC revol."):
+        table.add_column(col)
+    for j in graph.joints:
+        table.add_row(
+            j.parent,
+            j.child,
+            f"[bold]{j.type}[/bold]",
+            _fmt_vec(j.axis) if j.type != "rigid" else "—",
+            _fmt_vec(j.origin),
+            _fmt_range(j.type, j.range),
+            *[f"{j.bic.get(k, float('nan')):.1f}" for k in ("rigid", "prismatic", "revolute")],
+        )
+    console.print(table)
+
+
+@bench_app.command("fit")
+def bench_fit(
+    repeats: int = typer.Option(7, help="Timed repetitions per track length (the median is reported)."),
+    sizes: str = typer.Option("100,1000,10000", help="Comma-separated track lengths."),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="Also write the results as JSON here."),
+) -> None:
+    """Speed, memory and real-data accuracy of model fitting (all three models per track)."""
+    from kinograph.eval.bench_fit import run_bench_fit
+
+    try:
+        ns = [int(x) for x in sizes.split(",") if x.strip()]
+    except ValueError:
+        from kinograph.errors import InputError
+
+        raise InputError(f"--sizes: expected comma-separated integers, got {sizes!r}") from None
+    run_bench_fit(ns, repeats, json_out, make_console())

@@ -1,0 +1,1 @@
+"""Reading and writing: pose-track files, demonstration directories, atomic output."""

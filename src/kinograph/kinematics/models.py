@@ -1,0 +1,755 @@
+"""Joint models (rigid, prismatic, revolute) after Sturm, Stachniss & Burgard (JAIR 2011).
+
+Every model is fitted to one :class:`~kinograph.types.PoseTrack` (the motion of a child part in the
+frame of its parent) in three steps:
+
+1. **Sample consensus (MLESAC).** Hypotheses from minimal samples (rigid: 1 pose; prismatic: 2 poses;
+   revolute: 3 positions — a circle in 3-D — or, for full-pose tracks, also 2 poses and their relative
+   rotation), scored by the truncated Mahalanobis residual on a subsample of at most
+   ``FitConfig.score_subsample`` observations (preemptive scoring keeps the cost linear in n).
+2. **Refinement** of the best hypothesis on its inliers: closed form for rigid (weighted mean pose) and
+   prismatic (weighted principal line, mean orientation), robust nonlinear least squares
+   (Levenberg–Marquardt with IRLS weights of the ``soft_l1`` loss) for revolute; alternated with the E-step below.
+3. **Likelihood.** Each observation's residual (position error, and the rotation vector of the orientation
+   error for full-pose tracks) is scored under a mixture of a Gaussian inlier model (σ_pos, σ_rot) and a
+   uniform outlier model; the outlier ratio γ is estimated by EM. BIC = −2 log L + k log n.
+
+The per-pose configuration q (metres or radians) is the model's inverse kinematics of each observation;
+q = 0 at the first valid pose and the axis sign is chosen so that the motion is mostly towards q > 0.
+
+Noise scale: ``sigma_pos`` / ``sigma_rot`` of ``None`` (the default) estimate it from the track itself,
+model-free, from the second differences of consecutive poses (robust MAD), with a floor
+(``sigma_pos_floor``, ``sigma_rot_floor``). Every model of a track is scored with the same σ, so their BICs
+are comparable. Tracks must be in time order for this estimate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from kinograph.errors import InputError
+from kinograph.kinematics import se3
+from kinograph.types import PoseTrack
+
+TYPES = ("rigid", "prismatic", "revolute")
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """Settings of model fitting. σ of None = estimate from the track (see module docstring)."""
+
+    sigma_pos: float | None = 0.01  # metres; None = estimate from the track (second differences)
+    sigma_rot: float | None = 0.05  # radians; None = estimate from the track
+    sigma_pos_floor: float = 0.002
+    sigma_rot_floor: float = 0.01
+    n_hypotheses: int = 100
+    score_subsample: int = 200
+    refine_subsample: int = 200
+    refine_iterations: int = 50
+    refine_rounds: int = 3
+    outlier_extent: float = 1.0  # metres: the outlier model is uniform over a cube of this side
+    em_iterations: int = 30
+    thin: bool = True  # drop poses that repeat the previous kept pose (pauses) before fitting
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """One model fitted to one track. Axis and origin are in the track's frame.
+
+    rigid: axis = 0, origin = the fixed position; params["orientation"] the fixed orientation.
+    prismatic: unit axis of travel, origin = the position at q = 0 (the first valid pose).
+    revolute: unit rotation axis, origin = the centre of the circle (a point on the axis);
+              params["radius"], params["ref_position"] / ["ref_orientation"] = the pose at q = 0.
+    """
+
+    type: str
+    axis: np.ndarray
+    origin: np.ndarray
+    q: np.ndarray
+    range: tuple[float, float]
+    params: dict[str, Any]
+    log_likelihood: float
+    k: int
+    n: int
+    bic: float
+    outlier_ratio: float
+    pos_error: float
+    rot_error: float
+    sigma_pos: float
+    sigma_rot: float
+    inlier: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, bool))
+
+    def predict(self, q: np.ndarray):
+        """Poses at configurations q: (positions (m,3), orientations (m,4) or None)."""
+        q = np.atleast_1d(np.asarray(q, dtype=float))
+        model = _MODELS[self.type]
+        p, o = model.forward(self.params["_prm"], q)
+        return p, o
+
+
+# ----------------------------------------------------------------------------------------------
+# noise estimate
+
+
+def estimate_sigma(track: PoseTrack, config: FitConfig) -> tuple[float, float]:
+    """(σ_pos, σ_rot): the configured values, or a robust estimate from second differences."""
+    t = track.compact()
+    sp, sr = config.sigma_pos, config.sigma_rot
+    if sp is None:
+        sp = config.sigma_pos_floor
+        if len(t) >= 3:
+            d2 = t.positions[2:] - 2 * t.positions[1:-1] + t.positions[:-2]
+            mad = np.median(np.abs(d2 - np.median(d2, axis=0)))
+            sp = max(sp, 1.4826 * mad / np.sqrt(6.0))
+    if sr is None:
+        sr = config.sigma_rot_floor
+        if t.orientations is not None and len(t) >= 3:
+            q = t.orientations
+            d1 = se3.quat_log(se3.quat_multiply(se3.quat_conjugate(q[:-1]), q[1:]))
+            d2 = d1[1:] - d1[:-1]
+            mad = np.median(np.abs(d2 - np.median(d2, axis=0)))
+            sr = max(sr, 1.4826 * mad / np.sqrt(6.0))
+    return float(sp), float(sr)
+
+
+def thin_mask(track: PoseTrack, sp: float, sr: float) -> np.ndarray:
+    """Keep a pose only if it moved at least σ_pos (or σ_rot) from the previous kept pose.
+
+    A demonstrator's pauses produce hundreds of near-identical poses whose errors are one and the
+    same error seen again; counting them as independent evidence makes the likelihood overconfident
+    (and lets a pause outvote the motion). The first and last poses are always kept.
+    """
+    P = track.positions.tolist()
+    Q = None if track.orientations is None else track.orientations.tolist()
+    n = len(P)
+    keep = np.zeros(n, dtype=bool)
+    keep[0] = True
+    sp2 = sp * sp
+    cos_half = float(np.cos(0.5 * sr))
+    lx, ly, lz = P[0]
+    lq = Q[0] if Q is not None else None
+    for i in range(1, n):  # plain Python floats: ~1 µs a pose
+        x, y, z = P[i]
+        moved = (x - lx) ** 2 + (y - ly) ** 2 + (z - lz) ** 2 >= sp2
+        if not moved and Q is not None:
+            qi = Q[i]
+            moved = abs(qi[0] * lq[0] + qi[1] * lq[1] + qi[2] * lq[2] + qi[3] * lq[3]) <= cos_half
+        if moved:
+            keep[i] = True
+            lx, ly, lz = x, y, z
+            if Q is not None:
+                lq = Q[i]
+    keep[-1] = True
+    return keep
+
+
+# ----------------------------------------------------------------------------------------------
+# likelihood
+
+
+def _inlier_logpdf(d2p, d2r, sp, sr, has_rot):
+    """Log density of the Gaussian inlier model; d2p = |Δp|²/σp², d2r = |Δr|²/σr²."""
+    ll = -0.5 * d2p - 1.5 * np.log(2 * np.pi * sp * sp)
+    if has_rot:
+        ll = ll - 0.5 * d2r - 1.5 * np.log(2 * np.pi * sr * sr)
+    return ll
+
+
+def _outlier_logpdf(config: FitConfig, has_rot: bool) -> float:
+    lo = -3.0 * np.log(config.outlier_extent)
+    if has_rot:
+        lo -= np.log(8 * np.pi**2)  # uniform over SO(3)
+    return float(lo)
+
+
+def _em(ll_in: np.ndarray, ll_out: float, iters: int) -> tuple[float, np.ndarray, float]:
+    """Estimate the outlier ratio γ by EM. Returns (log L, inlier posterior, γ)."""
+    gamma = 0.1
+    for _ in range(iters):
+        a = np.log1p(-gamma) + ll_in
+        b = np.log(gamma) + ll_out
+        post_out = np.exp(b - np.logaddexp(a, b))
+        g = float(np.clip(post_out.mean(), 1e-6, 0.5))  # outliers are the minority by definition
+        if abs(g - gamma) < 1e-6:
+            gamma = g
+            break
+        gamma = g
+    a = np.log1p(-gamma) + ll_in
+    b = np.log(gamma) + ll_out
+    tot = np.logaddexp(a, b)
+    return float(tot.sum()), np.exp(a - tot), gamma
+
+
+def _robust_lm(residuals, x0, block: int, f_scale: float, max_iter: int):
+    """Levenberg–Marquardt with IRLS weights of the soft-L1 loss on per-observation residual blocks.
+
+    ``residuals(X)`` maps a batch of parameter vectors (m, p) to residuals (m, n_obs * block); the
+    Jacobian is taken by forward differences in one batched call. Small dense algebra only (p ≤ 9),
+    so it is fast and free of BLAS threading overhead. Returns the solution, or None on failure.
+    """
+    def cost_and_weights(r):
+        z = np.sum(r.reshape(-1, block) ** 2, axis=1) / (f_scale * f_scale)
+        return float(np.sum(2.0 * (np.sqrt(1.0 + z) - 1.0))), np.repeat(1.0 / np.sqrt(1.0 + z), block)
+
+    x = np.asarray(x0, dtype=float).copy()
+    p = len(x)
+    r = residuals(x[None])[0]
+    if not np.all(np.isfinite(r)):
+        return None
+    cost, wts = cost_and_weights(r)
+    lam = 1e-3
+    for _ in range(max_iter):
+        h = 1e-7 * np.maximum(1.0, np.abs(x))
+        R = residuals(np.vstack([x, x + np.diag(h)]))
+        J = ((R[1:] - R[0]) / h[:, None]).T  # (n_res, p)
+        A = J.T @ (wts[:, None] * J)
+        g = J.T @ (wts * r)
+        improved = False
+        for _ in range(8):
+            M = A + lam * np.diag(np.maximum(np.diag(A), 1e-12))
+            try:
+                step = -np.linalg.solve(M, g)
+            except np.linalg.LinAlgError:
+                lam *= 10
+                continue
+            xn = x + step
+            rn = residuals(xn[None])[0]
+            if np.all(np.isfinite(rn)):
+                cn, wn = cost_and_weights(rn)
+                if cn < cost:
+                    converged = cost - cn < 1e-10 * max(cost, 1.0) or np.max(np.abs(step) / (np.abs(x) + 1e-3)) < 1e-9
+                    x, r, cost, wts = xn, rn, cn, wn
+                    lam = max(lam / 3.0, 1e-9)
+                    improved = True
+                    break
+            lam *= 4.0
+        if not improved or converged:
+            break
+    return x if np.all(np.isfinite(x)) else None
+
+
+# ----------------------------------------------------------------------------------------------
+# the three models. Parameters are dicts of arrays; every array may carry a leading hypothesis axis.
+
+
+class _Model:
+    name = ""
+    sample_size = 1
+
+    @staticmethod
+    def k(has_rot: bool) -> int:
+        raise NotImplementedError
+
+    def hypotheses(self, P, Q, idx_sets, sp, sr):
+        raise NotImplementedError
+
+    def project(self, prm, P, Q, sp, sr):
+        """Return (q, P̂, Q̂) for observations P (…,n,3), Q (…,n,4)|None."""
+        raise NotImplementedError
+
+    def forward(self, prm, q):
+        raise NotImplementedError
+
+    def refine(self, prm, P, Q, w, sp, sr, config):
+        raise NotImplementedError
+
+    def finalize(self, prm, q, P, Q):
+        """Re-zero q at the first observation, orient the axis; return (prm, q, axis, origin, extras)."""
+        raise NotImplementedError
+
+    def speed(self, prm, sp, sr, has_rot) -> float | None:
+        """How fast the predicted pose moves per unit q, in Mahalanobis units (None: no configuration)."""
+        return None
+
+    def latent(self, prm, q, inlier, sp, sr, has_rot):
+        """Configuration range and its log-marginal term: (q_lo, q_hi, logterm, speed).
+
+        p(x | M) = ∫ N(x; f(q), Σ) U(q; [q_lo, q_hi]) dq ≈ N(x; f(q̂), Σ) · √(2π) / (|J|_Σ Δq):
+        a 1-DOF model does not get the projection along its own motion for free — it pays for the
+        range it needs. Capped at 0 (a range shorter than the noise costs nothing), so a 1-DOF model
+        of a motionless track scores like the rigid one before the k log n penalty. The range is the
+        0.5–99.5 % quantile span of the inliers' q, so one stray point cannot stretch it.
+        """
+        v = self.speed(prm, sp, sr, has_rot)
+        if v is None:
+            return 0.0, 0.0, 0.0, None
+        qq = np.unwrap(q) if self.name == "revolute" else q
+        sel = qq[inlier] if inlier.sum() >= 2 else qq
+        lo, hi = np.quantile(sel, [0.005, 0.995])
+        s2pi = np.sqrt(2 * np.pi)
+        return float(lo), float(hi), float(np.log(s2pi) - np.log(max(v * (hi - lo), s2pi))), v
+
+    def sq_residuals(self, prm, P, Q, sp, sr):
+        """(q, |Δp|²/σp², |Δr|²/σr²) of observations against their projections onto the model."""
+        q, Ph, Qh = self.project(prm, P, Q, sp, sr)
+        d2p = np.sum((P - Ph) ** 2, axis=-1) / (sp * sp)
+        if Q is None:
+            return q, d2p, np.zeros_like(d2p)
+        dr = se3.quat_log(se3.quat_multiply(se3.quat_conjugate(Qh), Q))
+        return q, d2p, np.sum(dr * dr, axis=-1) / (sr * sr)
+
+    def score(self, prm, P, Q, inlier, sp, sr, has_rot):
+        """(q, d2p, d2r, log-inlier-density) for every observation, with the joint range applied:
+        a pose beyond the observed range is compared with the range's end (joint limits)."""
+        q, d2p, d2r = self.sq_residuals(prm, P, Q, sp, sr)
+        d2p = np.nan_to_num(d2p, nan=1e12)
+        d2r = np.nan_to_num(d2r, nan=1e12)
+        lo, hi, term, v = self.latent(prm, q, inlier, sp, sr, has_rot)
+        if v is not None:
+            qq = np.unwrap(q) if self.name == "revolute" else q
+            beyond = np.maximum(0.0, np.maximum(qq - hi, lo - qq)) * v
+            d2p = d2p + beyond * beyond
+        return q, d2p, d2r, _inlier_logpdf(d2p, d2r, sp, sr, has_rot) + term
+
+
+def _take(prm: dict, h: int) -> dict:
+    return {k: (None if v is None else v[h]) for k, v in prm.items()}
+
+
+class Rigid(_Model):
+    name = "rigid"
+    sample_size = 1
+
+    @staticmethod
+    def k(has_rot):
+        return 6 if has_rot else 3
+
+    def hypotheses(self, P, Q, idx, sp, sr):
+        i = idx[:, 0]
+        return {"p": P[i], "o": None if Q is None else Q[i]}
+
+    def project(self, prm, P, Q, sp, sr):
+        p = prm["p"][..., None, :]
+        shape = np.broadcast_shapes(p.shape, P.shape)
+        Ph = np.broadcast_to(p, shape)
+        Qh = None
+        if Q is not None:
+            o = prm["o"][..., None, :]
+            Qh = np.broadcast_to(o, np.broadcast_shapes(o.shape, Q.shape))
+        return np.zeros(shape[:-1]), Ph, Qh
+
+    def forward(self, prm, q):
+        n = len(q)
+        p = np.tile(prm["p"], (n, 1))
+        o = None if prm["o"] is None else np.tile(prm["o"], (n, 1))
+        return p, o
+
+    def refine(self, prm, P, Q, w, sp, sr, config):
+        ws = w / w.sum()
+        return {"p": ws @ P, "o": None if Q is None else se3.mean_quat(Q, w)}
+
+    def finalize(self, prm, q, P, Q):
+        extras = {"position": prm["p"]}
+        if prm["o"] is not None:
+            extras["orientation"] = se3.canonical_quat(prm["o"])
+        return prm, np.zeros(len(P)), np.zeros(3), prm["p"].copy(), extras
+
+
+class Prismatic(_Model):
+    name = "prismatic"
+    sample_size = 2
+
+    @staticmethod
+    def k(has_rot):
+        return 7 if has_rot else 4
+
+    def hypotheses(self, P, Q, idx, sp, sr):
+        i, j = idx[:, 0], idx[:, 1]
+        return {"c": P[i], "a": se3.normalize(P[j] - P[i]), "o": None if Q is None else Q[i]}
+
+    def project(self, prm, P, Q, sp, sr):
+        c = prm["c"][..., None, :]
+        a = prm["a"][..., None, :]
+        q = np.sum((P - c) * a, axis=-1)
+        Ph = c + q[..., None] * a
+        Qh = None
+        if Q is not None:
+            o = prm["o"][..., None, :]
+            Qh = np.broadcast_to(o, np.broadcast_shapes(o.shape, Q.shape))
+        return q, Ph, Qh
+
+    def forward(self, prm, q):
+        p = prm["c"] + q[:, None] * prm["a"]
+        o = None if prm["o"] is None else np.tile(prm["o"], (len(q), 1))
+        return p, o
+
+    def speed(self, prm, sp, sr, has_rot):
+        return 1.0 / sp
+
+    def refine(self, prm, P, Q, w, sp, sr, config):
+        ws = w / w.sum()
+        m = ws @ P
+        X = (P - m) * np.sqrt(ws)[:, None]
+        _, _, Vt = np.linalg.svd(X, full_matrices=False)
+        a = Vt[0]
+        if a @ prm["a"] < 0:
+            a = -a
+        return {"c": m, "a": a, "o": None if Q is None else se3.mean_quat(Q, w)}
+
+    def finalize(self, prm, q, P, Q):
+        a = prm["a"] if np.median(q - q[0]) >= 0 else -prm["a"]
+        c = prm["c"] + np.dot(P[0] - prm["c"], a) * a
+        q = (P - c) @ a
+        prm = {"c": c, "a": a, "o": prm["o"]}
+        extras = {}
+        if prm["o"] is not None:
+            extras["orientation"] = se3.canonical_quat(prm["o"])
+        return prm, q, a.copy(), c.copy(), extras
+
+
+def _circumcenter(A, B, C):
+    """Centres and unit normals of circles through three points (vectorised over leading axes)."""
+    u = A - C
+    v = B - C
+    w = np.cross(u, v)
+    ww = np.sum(w * w, axis=-1, keepdims=True)
+    ww = np.where(ww > 1e-18, ww, 1e-18)
+    num = np.cross(np.sum(u * u, -1, keepdims=True) * v - np.sum(v * v, -1, keepdims=True) * u, w)
+    return C + num / (2 * ww), se3.normalize(w)
+
+
+def _algebraic_circle(P, w):
+    """Weighted plane (PCA) + Kåsa circle fit: (centre, unit normal, radius) or None if degenerate."""
+    ws = w / w.sum()
+    m = ws @ P
+    X = (P - m) * np.sqrt(ws)[:, None]
+    _, sv, Vt = np.linalg.svd(X, full_matrices=False)
+    if sv[1] <= 1e-12:
+        return None
+    e1, e2, nrm = Vt[0], Vt[1], Vt[2]
+    x = (P - m) @ e1
+    y = (P - m) @ e2
+    A = np.stack([x, y, np.ones_like(x)], axis=1) * np.sqrt(ws)[:, None]
+    b = (x * x + y * y) * np.sqrt(ws)
+    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+    cx, cy = sol[0] / 2, sol[1] / 2
+    r2 = sol[2] + cx * cx + cy * cy
+    if not np.isfinite(r2) or r2 <= 0:
+        return None
+    return m + cx * e1 + cy * e2, nrm, float(np.sqrt(r2))
+
+
+class Revolute(_Model):
+    name = "revolute"
+    sample_size = 3
+
+    @staticmethod
+    def k(has_rot):
+        return 9 if has_rot else 6
+
+    def hypotheses(self, P, Q, idx, sp, sr):
+        A, B, C = P[idx[:, 0]], P[idx[:, 1]], P[idx[:, 2]]
+        c, a = _circumcenter(A, B, C)
+        o = None
+        if Q is not None:
+            o = Q[idx[:, 0]]
+            # half the hypotheses from two poses and their relative rotation (uses orientation)
+            h = len(idx) // 2
+            dq = se3.quat_multiply(Q[idx[:h, 1]], se3.quat_conjugate(Q[idx[:h, 0]]))
+            rv = se3.quat_log(dq)
+            ang = np.linalg.norm(rv, axis=-1)
+            ok = ang > 1e-3
+            ax = se3.normalize(rv)
+            d = P[idx[:h, 1]] - P[idx[:h, 0]]
+            d = d - np.sum(d * ax, -1, keepdims=True) * ax
+            mid = 0.5 * (P[idx[:h, 1]] + P[idx[:h, 0]])
+            cot = 1.0 / np.tan(np.where(ok, ang, 1.0) / 2)
+            c2 = mid + 0.5 * cot[:, None] * np.cross(ax, d)
+            c[:h] = np.where(ok[:, None], c2, c[:h])
+            a[:h] = np.where(ok[:, None], ax, a[:h])
+        # the circle centre in the plane of the reference point
+        pref = A
+        c = c + np.sum((pref - c) * a, -1, keepdims=True) * a
+        return {"c": c, "a": a, "pref": pref, "o": o}
+
+    def _frame(self, prm):
+        c, a, pref = prm["c"], prm["a"], prm["pref"]
+        v = pref - c
+        v = v - np.sum(v * a, -1, keepdims=True) * a
+        r = np.linalg.norm(v, axis=-1)
+        u = v / np.where(r > 1e-12, r, 1.0)[..., None]
+        y = np.cross(a, u)
+        h = np.sum((pref - c) * a, -1)
+        return c + h[..., None] * a, a, u, y, r
+
+    def project(self, prm, P, Q, sp, sr):
+        c0, a, u, y, r = self._frame(prm)
+        c0e, ae, ue, ye = (x[..., None, :] for x in (c0, a, u, y))
+        v = P - c0e
+        cp = np.sum(v * ue, -1)
+        spn = np.sum(v * ye, -1)
+        if Q is not None:
+            wp = (r[..., None] / sp) ** 2
+            dq = se3.quat_multiply(Q, se3.quat_conjugate(prm["o"][..., None, :]))
+            tw = 2.0 * np.arctan2(np.sum(dq[..., :3] * ae, -1), dq[..., 3])
+            wr = 1.0 / (sr * sr)
+            rho = np.sqrt(cp * cp + spn * spn)
+            # weighted circular mean of the angle seen in the position and in the orientation
+            s = wp * spn / np.where(rho > 1e-12, rho, 1.0) + wr * np.sin(tw)
+            cc = wp * cp / np.where(rho > 1e-12, rho, 1.0) + wr * np.cos(tw)
+            q = np.arctan2(s, cc)
+        else:
+            q = np.arctan2(spn, cp)
+        re = r[..., None, None]
+        Ph = c0e + re * (np.cos(q)[..., None] * ue + np.sin(q)[..., None] * ye)
+        Qh = None
+        if Q is not None:
+            rot = se3.axis_angle_quat(np.broadcast_to(ae, q.shape + (3,)), q)
+            Qh = se3.quat_multiply(rot, np.broadcast_to(prm["o"][..., None, :], rot.shape))
+        return q, Ph, Qh
+
+    def speed(self, prm, sp, sr, has_rot):
+        r = float(self._frame(prm)[4])
+        return float(np.sqrt((r / sp) ** 2 + (1.0 / (sr * sr) if has_rot else 0.0)))
+
+    def forward(self, prm, q):
+        c0, a, u, y, r = self._frame(prm)
+        p = c0 + r * (np.cos(q)[:, None] * u + np.sin(q)[:, None] * y)
+        o = None
+        if prm["o"] is not None:
+            rot = se3.axis_angle_quat(np.tile(a, (len(q), 1)), q)
+            o = se3.quat_multiply(rot, np.tile(prm["o"], (len(q), 1)))
+        return p, o
+
+    def _robust_cost(self, prm, P, Q, sp, sr):
+        _, d2p, d2r = self.sq_residuals(prm, P, Q, sp, sr)
+        return float(np.sum(np.minimum(d2p + d2r, 16.0)))
+
+    def refine(self, prm, P, Q, w, sp, sr, config):
+        # candidate start: an algebraic circle through the current inliers
+        sel0 = w > 0.5
+        if sel0.sum() >= 3:
+            alg = _algebraic_circle(P[sel0], w[sel0])
+            if alg is not None:
+                c, nrm, r = alg
+                if nrm @ prm["a"] < 0:
+                    nrm = -nrm
+                p0 = P[sel0][0]
+                v = p0 - c
+                v = v - (v @ nrm) * nrm
+                cand = {"c": c, "a": nrm, "pref": c + r * se3.normalize(v), "o": prm["o"]}
+                if self._robust_cost(cand, P[sel0], None if Q is None else Q[sel0], sp, sr) < self._robust_cost(
+                    prm, P[sel0], None if Q is None else Q[sel0], sp, sr
+                ):
+                    prm = cand
+        c0, a0, u0, y0, r0 = self._frame(prm)
+        pref0 = c0 + r0 * u0
+        kappa0 = 1.0 / max(r0, 1e-9)
+        o0 = prm["o"]
+        has_rot = Q is not None
+        sel = w > 0.5
+        if sel.sum() < 3:
+            return prm
+        Ps = P[sel]
+        Qs = Q[sel] if has_rot else None
+        if len(Ps) > config.refine_subsample:
+            keep = np.linspace(0, len(Ps) - 1, config.refine_subsample).astype(int)
+            Ps = Ps[keep]
+            Qs = Qs[keep] if has_rot else None
+
+        # Curvature parametrisation (well conditioned for short arcs and nearly straight paths):
+        # x = [frame rotation ω (3) about the reference point, its shift along u and a (2),
+        #      curvature κ = 1/r (1), orientation correction (3, full pose only)].
+        def unpack(X):
+            """Parameters for a batch of perturbation vectors X (m, 6 or 9)."""
+            rot = se3.rotvec_to_quat(X[:, 0:3])
+            a = se3.rotate(rot, np.broadcast_to(a0, (len(X), 3)))
+            u = se3.rotate(rot, np.broadcast_to(u0, (len(X), 3)))
+            pref = pref0 + X[:, 3:4] * u0 + X[:, 4:5] * a0
+            kappa = kappa0 + X[:, 5:6]
+            kappa = np.where(np.abs(kappa) < 1e-4, np.where(kappa < 0, -1e-4, 1e-4), kappa)
+            c = pref - u / kappa
+            o = None
+            if has_rot:
+                o = se3.quat_multiply(se3.rotvec_to_quat(X[:, 6:9]), np.broadcast_to(o0, (len(X), 4)))
+            return {"c": c, "a": a, "pref": pref, "o": o}
+
+        def residuals(X):
+            p = unpack(X)
+            _, Ph, Qh = self.project(p, Ps, Qs, sp, sr)
+            res = [((Ps - Ph) / sp).reshape(len(X), -1)]
+            if has_rot:
+                dr = se3.quat_log(se3.quat_multiply(se3.quat_conjugate(Qh), Qs)) / sr
+                res.append(dr.reshape(len(X), -1))
+            return np.concatenate(res, axis=1)
+
+        x0 = np.zeros(9 if has_rot else 6)
+        x = _robust_lm(residuals, x0, block=6 if has_rot else 3, f_scale=2.0, max_iter=config.refine_iterations)
+        if x is None:
+            return prm
+        out = _take(unpack(x[None]), 0)
+        if not np.all(np.isfinite(out["c"])):
+            return prm
+        return out
+
+    def finalize(self, prm, q, P, Q):
+        q = np.unwrap(q)
+        c0, a, u, y, r = self._frame(prm)
+        o = prm["o"]
+        if np.median(q - q[0]) < 0:  # flip the axis so the motion is towards positive angles
+            a = -a
+            q = -q
+        q0 = q[0]
+        rot0 = se3.axis_angle_quat(a, np.array(q0))
+        pref = c0 + se3.rotate(rot0, prm["pref"] - c0)
+        if o is not None:
+            o = se3.quat_multiply(rot0, o)
+        q = q - q0
+        prm = {"c": c0, "a": a, "pref": pref, "o": o}
+        extras = {"radius": float(r), "ref_position": pref}
+        if o is not None:
+            extras["ref_orientation"] = se3.canonical_quat(o)
+        return prm, q, a.copy(), c0.copy(), extras
+
+
+_MODELS: dict[str, _Model] = {"rigid": Rigid(), "prismatic": Prismatic(), "revolute": Revolute()}
+
+
+# ----------------------------------------------------------------------------------------------
+# fitting
+
+
+def _check_track(track: PoseTrack) -> PoseTrack:
+    t = track.compact()
+    if len(t) < 3:
+        raise InputError(f"{track.name or 'track'}: needs at least 3 valid poses, got {len(t)}")
+    if not np.all(np.isfinite(t.positions)) or (
+        t.orientations is not None and not np.all(np.isfinite(t.orientations))
+    ):
+        raise InputError(f"{track.name or 'track'}: contains NaN or infinite values")
+    return t
+
+
+def fit_model(track: PoseTrack, type: str, config: FitConfig = FitConfig(), _sigma=None, _keep=None) -> FitResult:
+    """Fit one model type to a track (see the module docstring for the method)."""
+    if type not in _MODELS:
+        raise ValueError(f"unknown joint type {type!r}; expected one of {TYPES}")
+    t = _check_track(track)
+    sp, sr = _sigma if _sigma is not None else estimate_sigma(t, config)
+    keep = _keep if _keep is not None else (thin_mask(t, sp, sr) if config.thin else np.ones(len(t), bool))
+    if keep.sum() < 3:
+        keep = np.ones(len(t), bool)
+    model = _MODELS[type]
+    P_all = t.positions
+    Q_all = None if t.orientations is None else se3.canonical_quat(t.orientations)
+    P = P_all[keep]
+    Q = None if Q_all is None else Q_all[keep]
+    has_rot = Q is not None
+    n = len(P)
+    rng = np.random.default_rng(config.seed)
+    ll_out = _outlier_logpdf(config, has_rot)
+
+    # 1. MLESAC: hypotheses from minimal samples, scored on a fixed subsample
+    m = model.sample_size
+    H = config.n_hypotheses if type != "rigid" else min(config.n_hypotheses, n)
+    if m > 1:
+        idx = np.stack([rng.choice(n, size=m, replace=False) for _ in range(H)])
+    else:
+        idx = rng.choice(n, size=(H, 1), replace=H > n)
+    if n > config.score_subsample:
+        sub = np.sort(rng.choice(n, size=config.score_subsample, replace=False))
+    else:
+        sub = np.arange(n)
+    hyp = model.hypotheses(P, Q, idx, sp, sr)
+    _, d2p, d2r = model.sq_residuals(hyp, P[sub], None if Q is None else Q[sub], sp, sr)
+    d2 = d2p + d2r
+    # truncation where the inlier density falls to the outlier density (at least 3 sigma)
+    tau2 = max(9.0, 2.0 * (_inlier_logpdf(0.0, 0.0, sp, sr, has_rot) - ll_out))
+    score = np.minimum(np.nan_to_num(d2, nan=tau2), tau2).sum(axis=1)
+    prm = _take(hyp, int(np.argmin(score)))
+
+    # 2-3. alternate refinement and the EM outlier estimate
+    w = np.ones(n)
+    for _ in range(config.refine_rounds):
+        _, _, _, ll_in = model.score(prm, P, Q, w > 0.5, sp, sr, has_rot)
+        _, w, _ = _em(ll_in, ll_out, config.em_iterations)
+        prm = model.refine(prm, P, Q, w, sp, sr, config)
+    _, _, _, ll_in = model.score(prm, P, Q, w > 0.5, sp, sr, has_rot)
+    _, w, _ = _em(ll_in, ll_out, config.em_iterations)
+    q, d2p, d2r, ll_in = model.score(prm, P, Q, w > 0.5, sp, sr, has_rot)
+    logL, w, gamma = _em(ll_in, ll_out, config.em_iterations)
+    prm, q, axis, origin, extras = model.finalize(prm, q, P, Q)
+
+    # configuration and inlier flags of every valid pose (not just the kept ones)
+    q_all, d2p_all, d2r_all = model.sq_residuals(prm, P_all, Q_all, sp, sr)
+    if type == "revolute":
+        q_all = np.unwrap(q_all)
+        q_all -= q_all[0]
+    _, _, _, a_all = model.score(prm, P_all, Q_all, np.isin(np.arange(len(P_all)), np.flatnonzero(keep)[w > 0.5]), sp, sr, has_rot)
+    a_all = np.log1p(-gamma) + a_all
+    post_all = np.exp(a_all - np.logaddexp(a_all, np.log(gamma) + ll_out))
+    inl = post_all > 0.5
+
+    k = model.k(has_rot)
+    bic = -2.0 * logL + k * np.log(n)
+    ws = w / max(w.sum(), 1e-12)
+    pos_err = float(ws @ (np.sqrt(d2p) * sp))
+    rot_err = float(ws @ (np.sqrt(d2r) * sr)) if has_rot else float("nan")
+    q_full = np.full(len(track), np.nan)
+    q_full[track.valid] = q_all
+    if type == "rigid":
+        rng_q = (0.0, 0.0)
+    elif inl.any():
+        rng_q = (float(q_all[inl].min()), float(q_all[inl].max()))
+    else:
+        rng_q = (float(q_all.min()), float(q_all.max()))
+    params = dict(extras)
+    params["_prm"] = prm
+    return FitResult(
+        type=type,
+        axis=axis,
+        origin=origin,
+        q=q_full,
+        range=rng_q,
+        params=params,
+        log_likelihood=logL,
+        k=k,
+        n=n,
+        bic=float(bic),
+        outlier_ratio=gamma,
+        pos_error=pos_err,
+        rot_error=rot_err,
+        sigma_pos=sp,
+        sigma_rot=sr,
+        inlier=inl,
+    )
+
+
+@dataclass(frozen=True)
+class Selection:
+    """Every model fitted to one track; ``best`` has the lowest BIC."""
+
+    models: dict[str, FitResult]
+    best: FitResult
+
+    def table(self) -> list[dict[str, Any]]:
+        return [
+            {
+                "type": m.type,
+                "bic": m.bic,
+                "log_likelihood": m.log_likelihood,
+                "k": m.k,
+                "pos_error": m.pos_error,
+                "rot_error": m.rot_error,
+                "outlier_ratio": m.outlier_ratio,
+            }
+            for m in self.models.values()
+        ]
+
+
+def fit_all(track: PoseTrack, config: FitConfig = FitConfig(), types=TYPES) -> Selection:
+    """Fit every model type to the track with one shared noise scale; select the lowest BIC."""
+    t = _check_track(track)
+    sigma = estimate_sigma(t, config)
+    keep = thin_mask(t, *sigma) if config.thin else None
+    models = {ty: fit_model(track, ty, config, _sigma=sigma, _keep=keep) for ty in types}
+    best = min(models.values(), key=lambda m: m.bic)
+    return Selection(models, best)
+
+
+def with_params(result: FitResult, **changes) -> FitResult:
+    return replace(result, **changes)

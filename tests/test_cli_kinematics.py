@@ -1,0 +1,104 @@
+"""`kinograph fit` / `kinograph structure`: output shape and one-line errors with non-zero exit."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from kinograph.cli import main
+from kinograph.eval.real_tracks import data_root
+from kinograph.io.tracks import write_track
+
+from test_structure import chain_tracks
+
+DOOR = data_root() / "cabinet_one" / "001.log"
+DRAWER = data_root() / "drawer_one" / "001.log"
+
+
+def run(argv, capsys):
+    code = 0
+    try:
+        main(argv)
+    except SystemExit as e:
+        code = e.code
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_fit_json(capsys):
+    code, out, err = run(["fit", "--json", str(DOOR), str(DRAWER)], capsys)
+    assert code == 0, err
+    data = json.loads(out)
+    assert [d["type"] for d in data] == ["revolute", "prismatic"]
+    for d in data:
+        assert {"file", "type", "axis", "origin", "range", "bic", "log_likelihood"} <= set(d)
+        assert set(d["bic"]) == {"rigid", "prismatic", "revolute"}
+        assert abs(np.linalg.norm(d["axis"]) - 1) < 1e-9
+
+
+def test_fit_table(capsys):
+    code, out, _ = run(["fit", str(DOOR)], capsys)
+    assert code == 0 and "revolute" in out and "BIC" in out
+
+
+def test_fit_sigma_options(capsys):
+    code, out, _ = run(["fit", "--json", "--sigma-pos", "0.02", "--sigma-rot", "auto", str(DOOR)], capsys)
+    assert code == 0 and json.loads(out)[0]["sigma_pos"] == 0.02
+    code, _, err = run(["fit", "--sigma-pos", "-1", str(DOOR)], capsys)
+    assert code == 2 and "--sigma-pos: must be a positive number" in err
+
+
+@pytest.mark.parametrize(
+    "content,message",
+    [
+        ("0 0 0\n1 2 3 4 5\n", "bad.log:2: expected 3 or 7 numbers, got 5"),
+        ("0 0 0\n1 1 1\n", "bad.log: needs at least 3 poses, got 2"),
+        ("0 0 0\nnan 0 0\n1 1 1\n", "bad.log:2: NaN or infinite value"),
+    ],
+)
+def test_fit_bad_input_one_line(tmp_path, capsys, content, message):
+    f = tmp_path / "bad.log"
+    f.write_text(content)
+    code, out, err = run(["fit", str(f)], capsys)
+    assert code == 2
+    assert message in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_fit_warns_on_non_unit_quaternions(tmp_path, capsys):
+    f = tmp_path / "q.log"
+    f.write_text("".join(f"{0.01*i} 0 0 0 0 0 {2 if i == 0 else 1}\n" for i in range(10)))
+    code, out, err = run(["fit", "--json", str(f)], capsys)
+    assert code == 0 and "warning" in err and "non-unit quaternion" in err
+    assert json.loads(out)[0]["type"] in {"rigid", "prismatic"}
+
+
+def test_structure_json(tmp_path, capsys):
+    tracks, truth = chain_tracks(n=150)
+    files = []
+    for name, t in tracks.items():
+        p = tmp_path / f"{name}.csv"
+        write_track(p, t)
+        files.append(str(p))
+    code, out, err = run(["structure", "--json", "--sigma-pos", "0.003", "--sigma-rot", "0.01", *files], capsys)
+    assert code == 0, err
+    g = json.loads(out)
+    assert g["parts"] == ["background", "lid", "slider"]
+    got = {(j["parent"], j["child"]): j["type"] for j in g["joints"]}
+    assert got == {k: v[0] for k, v in truth.items()}
+
+
+def test_structure_different_lengths(tmp_path, capsys):
+    a = tmp_path / "a.log"
+    b = tmp_path / "b.log"
+    a.write_text("0 0 0\n0 0 1\n0 0 2\n0 0 3\n")
+    b.write_text("0 0 0\n0 0 1\n0 0 2\n")
+    code, _, err = run(["structure", str(a), str(b)], capsys)
+    assert code == 2 and "b.log: has 3 poses but" in err and "synchronized" in err
+
+
+def test_console_script_help():
+    r = subprocess.run([sys.executable, "-m", "kinograph", "fit", "--help"], capture_output=True, text=True)
+    assert r.returncode == 0 and "--sigma-pos" in r.stdout

@@ -1,0 +1,116 @@
+"""Joint models and model selection on synthetic tracks (σ = 5 mm, 20 % outliers)."""
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from kinograph.kinematics import FitConfig, fit_all, fit_model, se3
+from kinograph.kinematics.synthetic import make_track
+
+CFG = FitConfig(sigma_pos=0.005, sigma_rot=0.02)  # the synthetic sensor's noise
+SEEDS = range(20)
+
+
+def axis_error_deg(a, b):
+    return float(np.degrees(np.arccos(min(1.0, abs(float(np.dot(a, b)))))))
+
+
+def run(type, full_pose, extent=None, radius=0.8):
+    correct, errors = 0, []
+    for seed in SEEDS:
+        track, truth = make_track(
+            type, 200, rng=np.random.default_rng(seed), noise_pos=0.005, noise_rot=0.02,
+            outlier_ratio=0.2, extent=extent, radius=radius, full_pose=full_pose,
+        )
+        sel = fit_all(track, CFG)
+        correct += sel.best.type == type
+        if type != "rigid":
+            errors.append(axis_error_deg(sel.models[type].axis, truth.axis))
+    return correct, np.array(errors)
+
+
+@pytest.mark.parametrize("full_pose", [False, True])
+def test_revolute_90_degrees(full_pose):
+    correct, err = run("revolute", full_pose, extent=np.radians(90))
+    assert correct == len(SEEDS)
+    assert err.max() < 1.0
+
+
+@pytest.mark.parametrize("full_pose", [False, True])
+def test_prismatic(full_pose):
+    correct, err = run("prismatic", full_pose, extent=0.4)
+    # BIC is a statistical test: at 5 mm noise one seed in twenty may prefer a huge-radius arc
+    assert correct >= len(SEEDS) - 1
+    assert err.max() < 0.5
+
+
+def test_short_arc_full_pose():
+    correct, err = run("revolute", True, extent=np.radians(15))
+    assert correct == len(SEEDS)
+    assert np.median(err) < 1.0
+
+
+def test_short_arc_position_only():
+    # 15° of a 0.8 m radius: the arc deviates 7 mm from its chord, barely above the 5 mm noise;
+    # some seeds are undecidable even for the true circle, so we ask for 90 %.
+    correct, _ = run("revolute", False, extent=np.radians(15))
+    assert correct >= 18
+
+
+@pytest.mark.parametrize("full_pose", [False, True])
+def test_rigid_with_outliers(full_pose):
+    correct, _ = run("rigid", full_pose)
+    assert correct == len(SEEDS)
+
+
+def test_motionless_track_is_rigid():
+    track, _ = make_track("rigid", 50, rng=np.random.default_rng(1), noise_pos=0.0, noise_rot=0.0)
+    assert fit_all(track).best.type == "rigid"
+
+
+def test_parameters_and_prediction():
+    track, truth = make_track("revolute", 300, rng=np.random.default_rng(3), noise_pos=0.002, noise_rot=0.01,
+                              extent=np.radians(80), radius=0.5)
+    m = fit_model(track, "revolute", FitConfig(sigma_pos=0.002, sigma_rot=0.01))
+    # origin is on the axis: distance of the true centre from the fitted axis line
+    d = truth.origin - m.origin
+    d = d - np.dot(d, m.axis) * m.axis
+    assert np.linalg.norm(d) < 0.01
+    assert abs(m.params["radius"] - 0.5) < 0.01
+    assert abs(np.degrees(m.range[1] - m.range[0]) - 80) < 3
+    assert m.q[0] == 0.0
+    p, q = m.predict(m.q)
+    assert np.median(np.linalg.norm(p - track.positions, axis=1)) < 0.005
+    assert np.median(se3.quat_angle(q, track.orientations)) < 0.03
+    assert m.k == 9 and fit_model(track, "prismatic").k == 7 and fit_model(track, "rigid").k == 6
+    assert np.isclose(m.bic, -2 * m.log_likelihood + m.k * np.log(m.n))
+
+
+def test_prismatic_axis_points_along_motion():
+    track, truth = make_track("prismatic", 200, rng=np.random.default_rng(5), extent=0.3)
+    m = fit_model(track, "prismatic")
+    assert np.dot(m.axis, truth.axis) > 0.99  # same sign: q grows as the part moves out
+    assert m.range[0] <= 0.01 and abs(m.range[1] - 0.3) < 0.02
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    seed=st.integers(0, 10_000),
+    type=st.sampled_from(["prismatic", "revolute"]),
+    full_pose=st.booleans(),
+)
+def test_invariant_under_rigid_change_of_world_frame(seed, type, full_pose):
+    rng = np.random.default_rng(seed)
+    track, _ = make_track(type, 150, rng=rng, noise_pos=0.003, outlier_ratio=0.1, full_pose=full_pose)
+    R = se3.random_rotation(rng)
+    t = rng.uniform(-2, 2, size=3)
+    a = fit_all(track, CFG)
+    b = fit_all(track.transformed(R, t), CFG)
+    assert a.best.type == b.best.type == type
+    assert axis_error_deg(R @ a.best.axis, b.best.axis) < 0.5
+    assert np.dot(R @ a.best.axis, b.best.axis) > 0  # the sign convention is frame-independent too
+    if type == "revolute":
+        d = (R @ a.best.origin + t) - b.best.origin
+        d = d - np.dot(d, b.best.axis) * b.best.axis
+        assert np.linalg.norm(d) < 0.01

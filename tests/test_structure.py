@@ -1,0 +1,74 @@
+"""Structure selection over K synchronized part tracks."""
+
+import numpy as np
+
+from kinograph.kinematics import FitConfig, select_structure, se3
+from kinograph.types import PoseTrack
+
+
+def chain_tracks(n=240, seed=0, noise=0.003):
+    """base (static, arbitrary pose) → lid (revolute about z of base) → slider (prismatic along lid x)."""
+    rng = np.random.default_rng(seed)
+    s = np.linspace(0, 1, n)
+    theta = np.radians(70) * np.sin(np.pi * s) ** 2
+    d = 0.25 * np.clip(2 * s - 0.5, 0, 1)
+    qb = se3.matrix_to_quat(se3.random_rotation(rng))
+    pb = np.array([0.2, -0.1, 1.2])
+    base_p = np.tile(pb, (n, 1))
+    base_q = np.tile(qb, (n, 1))
+    # lid in base frame: rotation about the base z axis through (0.3, 0, 0), offset 0.4 m along x
+    hinge = np.array([0.3, 0.0, 0.0])
+    rz = se3.axis_angle_quat(np.tile([0.0, 0.0, 1.0], (n, 1)), theta)
+    lid_local_p = hinge + se3.rotate(rz, np.tile([0.4, 0.0, 0.0], (n, 1)))
+    lid_p, lid_q = se3.compose(base_p, base_q, lid_local_p, rz)
+    # slider in lid frame: along lid's x axis
+    sl_local = np.stack([d, np.zeros(n), np.full(n, 0.05)], axis=1)
+    sl_p, sl_q = se3.compose(lid_p, lid_q, sl_local, np.tile([0, 0, 0, 1.0], (n, 1)))
+
+    def noisy(p, q):
+        pn = p + rng.normal(scale=noise, size=p.shape)
+        qn = se3.quat_multiply(se3.rotvec_to_quat(rng.normal(scale=0.01, size=(n, 3))), q)
+        return pn, qn
+
+    tracks = {
+        "background": PoseTrack(*noisy(base_p, base_q), name="background"),
+        "lid": PoseTrack(*noisy(lid_p, lid_q), name="lid"),
+        "slider": PoseTrack(*noisy(sl_p, sl_q), name="slider"),
+    }
+    truth = {
+        ("background", "lid"): ("revolute", se3.rotate(qb, np.array([0.0, 0.0, 1.0]))),
+        ("lid", "slider"): ("prismatic", se3.rotate(qb, np.array([1.0, 0.0, 0.0]))),  # at frame 0 lid x = base x
+    }
+    return tracks, truth
+
+
+def test_three_part_chain():
+    tracks, truth = chain_tracks()
+    g = select_structure(tracks, FitConfig(sigma_pos=0.003, sigma_rot=0.01))
+    assert g.parts == ["background", "lid", "slider"]
+    got = {(j.parent, j.child): j for j in g.joints}
+    assert set(got) == set(truth)
+    for key, (type, axis) in truth.items():
+        j = got[key]
+        assert j.type == type
+        # relative tracks compound two parts' noise (orientation noise × lever arm): 2° here
+        assert abs(np.dot(j.axis, axis)) > np.cos(np.radians(2.0))
+        assert set(j.bic) == {"rigid", "prismatic", "revolute"}
+        assert j.bic[type] == min(j.bic.values())
+    d = got[("lid", "slider")]
+    assert abs(d.range[1] - 0.25) < 0.02
+    r = got[("background", "lid")]
+    assert abs(np.degrees(r.range[1]) - 70) < 3
+    # hinge point in the world frame lies on the reported axis
+    hinge_w = tracks["background"].positions[0] + se3.rotate(tracks["background"].orientations[0], [0.3, 0, 0])
+    v = hinge_w - r.origin
+    assert np.linalg.norm(v - np.dot(v, r.axis) * r.axis) < 0.02
+
+
+def test_graph_json_shape():
+    tracks, _ = chain_tracks(n=120, seed=2)
+    d = select_structure(tracks).to_dict()
+    assert d["parts"] == ["background", "lid", "slider"]
+    for j in d["joints"]:
+        assert {"parent", "child", "type", "axis", "origin", "range"} <= set(j)
+        assert len(j["q"]) == 120

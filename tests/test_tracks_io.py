@@ -1,0 +1,121 @@
+"""Track file readers and their one-line errors."""
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+from kinograph.errors import InputError
+from kinograph.io.tracks import read_track, write_track
+from kinograph.types import PoseTrack
+
+
+def test_text_position_only_skips_blank_lines(tmp_path):
+    f = tmp_path / "a.log"
+    f.write_text("0 0 0\n\n0.1 0 0\n   \n0.2 0 0\n")
+    t = read_track(f)
+    assert len(t) == 3 and t.orientations is None
+    assert np.allclose(t.positions[:, 0], [0, 0.1, 0.2])
+
+
+def test_text_full_pose(tmp_path):
+    f = tmp_path / "a.log"
+    f.write_text("".join(f"{i*0.1} 0 0 0 0 0 1\n" for i in range(4)))
+    t = read_track(f)
+    assert t.orientations.shape == (4, 4)
+
+
+def test_bad_width_names_file_and_line(tmp_path):
+    f = tmp_path / "bad.log"
+    f.write_text("0 0 0\n1 2 3 4 5\n")
+    with pytest.raises(InputError, match=r"bad\.log:2: expected 3 or 7 numbers, got 5"):
+        read_track(f)
+
+
+def test_not_a_number(tmp_path):
+    f = tmp_path / "bad.log"
+    f.write_text("0 0 0\n0 x 0\n0 0 1\n")
+    with pytest.raises(InputError, match=r"bad\.log:2: not a number: 'x'"):
+        read_track(f)
+
+
+def test_too_few_poses(tmp_path):
+    f = tmp_path / "short.log"
+    f.write_text("0 0 0\n1 1 1\n")
+    with pytest.raises(InputError, match=r"short\.log: needs at least 3 poses, got 2"):
+        read_track(f)
+
+
+@pytest.mark.parametrize("bad", ["nan", "inf", "-inf"])
+def test_nan_and_inf(tmp_path, bad):
+    f = tmp_path / "n.log"
+    f.write_text(f"0 0 0\n0 {bad} 0\n0 0 1\n")
+    with pytest.raises(InputError, match=r"n\.log:2: NaN or infinite value"):
+        read_track(f)
+
+
+def test_non_unit_quaternion_is_normalised_with_warning(tmp_path):
+    f = tmp_path / "q.log"
+    f.write_text("0 0 0 0 0 0 2\n0.1 0 0 0 0 0 1\n0.2 0 0 0 0 0 1\n")
+    with pytest.warns(UserWarning, match="non-unit quaternion"):
+        t = read_track(f)
+    assert np.allclose(np.linalg.norm(t.orientations, axis=1), 1)
+
+
+def test_csv_with_and_without_orientation(tmp_path):
+    f = tmp_path / "t.csv"
+    f.write_text("t,x,y,z\n0,0,0,0\n0.1,0.1,0,0\n0.2,0.2,0,0\n")
+    t = read_track(f)
+    assert t.orientations is None and np.allclose(t.timestamps, [0, 0.1, 0.2])
+    g = tmp_path / "u.csv"
+    g.write_text("x,y,z,qx,qy,qz,qw\n0,0,0,0,0,0,1\n1,0,0,0,0,0,1\n2,0,0,0,0,0,1\n")
+    assert read_track(g).orientations.shape == (3, 4)
+    h = tmp_path / "v.csv"
+    h.write_text("x,y,qx\n0,0,0\n")
+    with pytest.raises(InputError, match=r"v\.csv:1: CSV header lacks column\(s\) z"):
+        read_track(h)
+
+
+def test_json_object_and_list(tmp_path):
+    f = tmp_path / "t.json"
+    f.write_text(json.dumps({"positions": [[0, 0, 0], [1, 0, 0], [2, 0, 0]], "orientations": None}))
+    assert len(read_track(f)) == 3
+    g = tmp_path / "u.json"
+    g.write_text(json.dumps([[0, 0, 0, 0, 0, 0, 1]] * 3))
+    assert read_track(g).orientations is not None
+    h = tmp_path / "w.json"
+    h.write_text("{ not json")
+    with pytest.raises(InputError, match=r"w\.json:1: invalid JSON"):
+        read_track(h)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(InputError, match="no such file"):
+        read_track(tmp_path / "nope.log")
+
+
+def test_csv_round_trip(tmp_path):
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(5, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    t = PoseTrack(rng.normal(size=(5, 3)), q, np.arange(5) * 0.1)
+    write_track(tmp_path / "r.csv", t)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        u = read_track(tmp_path / "r.csv")
+    assert np.allclose(u.positions, t.positions) and np.allclose(u.orientations, t.orientations)
+
+
+def test_relative_track():
+    rng = np.random.default_rng(1)
+    from kinograph.kinematics import se3
+
+    qa = se3.canonical_quat(rng.normal(size=(6, 4)))
+    qb = se3.canonical_quat(rng.normal(size=(6, 4)))
+    a = PoseTrack(rng.normal(size=(6, 3)), qa)
+    b = PoseTrack(rng.normal(size=(6, 3)), qb)
+    rel = b.relative_to(a)
+    p, q = se3.compose(a.positions, a.orientations, rel.positions, rel.orientations)
+    assert np.allclose(p, b.positions)
+    assert np.allclose(se3.quat_angle(q, b.orientations), 0, atol=1e-6)
