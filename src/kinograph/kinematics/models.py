@@ -221,7 +221,7 @@ def _robust_lm(residuals, x0, block: int, f_scale: float, max_iter: int):
             if np.all(np.isfinite(rn)):
                 cn, wn = cost_and_weights(rn)
                 if cn < cost:
-                    converged = cost - cn < 1e-10 * max(cost, 1.0) or np.max(np.abs(step) / (np.abs(x) + 1e-3)) < 1e-9
+                    converged = cost - cn < 1e-7 * max(cost, 1.0) or np.max(np.abs(step) / (np.abs(x) + 1e-3)) < 1e-8
                     x, r, cost, wts = xn, rn, cn, wn
                     lam = max(lam / 3.0, 1e-9)
                     improved = True
@@ -292,21 +292,27 @@ class _Model:
         dr = se3.quat_log(se3.quat_multiply(se3.quat_conjugate(Qh), Q))
         return q, d2p, np.sum(dr * dr, axis=-1) / (sr * sr)
 
-    def score(self, prm, P, Q, inlier, sp, sr, has_rot):
-        """(q, d2p, d2r, log-inlier-density) for every observation, with the joint range applied:
-        a pose beyond the observed range is compared with the range's end (joint limits)."""
-        q, d2p, d2r = self.sq_residuals(prm, P, Q, sp, sr)
+    def score(self, prm, P, Q, inlier, sp, sr, has_rot, residuals=None, span=None):
+        """(q, d2p, d2r, log-inlier-density, span) for every observation, with the joint range applied:
+        a pose beyond the observed range [lo, hi] is compared with the range's end (joint limits).
+        ``residuals`` = a precomputed ``sq_residuals`` result; ``span`` = (lo, hi, logterm) to reuse."""
+        q, d2p, d2r = residuals if residuals is not None else self.sq_residuals(prm, P, Q, sp, sr)
         d2p = np.nan_to_num(d2p, nan=1e12)
         d2r = np.nan_to_num(d2r, nan=1e12)
-        lo, hi, term, v = self.latent(prm, q, inlier, sp, sr, has_rot)
+        v = self.speed(prm, sp, sr, has_rot)
+        if span is None:
+            lo, hi, term, _ = self.latent(prm, q, inlier, sp, sr, has_rot)
+            span = (lo, hi, term)
+        lo, hi, term = span
         if v is not None:
             qq = np.unwrap(q) if self.name == "revolute" else q
             beyond = np.maximum(0.0, np.maximum(qq - hi, lo - qq)) * v
             d2p = d2p + beyond * beyond
-        return q, d2p, d2r, _inlier_logpdf(d2p, d2r, sp, sr, has_rot) + term
+        return q, d2p, d2r, _inlier_logpdf(d2p, d2r, sp, sr, has_rot) + term, span
 
 
 def _take(prm: dict, h: int) -> dict:
+    """Hypothesis h of a batch of parameters."""
     return {k: (None if v is None else v[h]) for k, v in prm.items()}
 
 
@@ -405,10 +411,10 @@ def _circumcenter(A, B, C):
     """Centres and unit normals of circles through three points (vectorised over leading axes)."""
     u = A - C
     v = B - C
-    w = np.cross(u, v)
+    w = se3.cross(u, v)
     ww = np.sum(w * w, axis=-1, keepdims=True)
     ww = np.where(ww > 1e-18, ww, 1e-18)
-    num = np.cross(np.sum(u * u, -1, keepdims=True) * v - np.sum(v * v, -1, keepdims=True) * u, w)
+    num = se3.cross(np.sum(u * u, -1, keepdims=True) * v - np.sum(v * v, -1, keepdims=True) * u, w)
     return C + num / (2 * ww), se3.normalize(w)
 
 
@@ -458,7 +464,7 @@ class Revolute(_Model):
             d = d - np.sum(d * ax, -1, keepdims=True) * ax
             mid = 0.5 * (P[idx[:h, 1]] + P[idx[:h, 0]])
             cot = 1.0 / np.tan(np.where(ok, ang, 1.0) / 2)
-            c2 = mid + 0.5 * cot[:, None] * np.cross(ax, d)
+            c2 = mid + 0.5 * cot[:, None] * se3.cross(ax, d)
             c[:h] = np.where(ok[:, None], c2, c[:h])
             a[:h] = np.where(ok[:, None], ax, a[:h])
         # the circle centre in the plane of the reference point
@@ -472,7 +478,7 @@ class Revolute(_Model):
         v = v - np.sum(v * a, -1, keepdims=True) * a
         r = np.linalg.norm(v, axis=-1)
         u = v / np.where(r > 1e-12, r, 1.0)[..., None]
-        y = np.cross(a, u)
+        y = se3.cross(a, u)
         h = np.sum((pref - c) * a, -1)
         return c + h[..., None] * a, a, u, y, r
 
@@ -663,23 +669,24 @@ def fit_model(track: PoseTrack, type: str, config: FitConfig = FitConfig(), _sig
     prm = _take(hyp, int(np.argmin(score)))
 
     # 2-3. alternate refinement and the EM outlier estimate
-    w = np.ones(n)
-    for _ in range(config.refine_rounds):
-        _, _, _, ll_in = model.score(prm, P, Q, w > 0.5, sp, sr, has_rot)
-        _, w, _ = _em(ll_in, ll_out, config.em_iterations)
-        prm = model.refine(prm, P, Q, w, sp, sr, config)
-    _, _, _, ll_in = model.score(prm, P, Q, w > 0.5, sp, sr, has_rot)
+    *_, ll_in, span = model.score(prm, P, Q, np.ones(n, bool), sp, sr, has_rot)
     _, w, _ = _em(ll_in, ll_out, config.em_iterations)
-    q, d2p, d2r, ll_in = model.score(prm, P, Q, w > 0.5, sp, sr, has_rot)
-    logL, w, gamma = _em(ll_in, ll_out, config.em_iterations)
+    for _ in range(config.refine_rounds):
+        prm = model.refine(prm, P, Q, w, sp, sr, config)
+        q, d2p, d2r, ll_in, span = model.score(prm, P, Q, w > 0.5, sp, sr, has_rot)
+        logL, w, gamma = _em(ll_in, ll_out, config.em_iterations)
     prm, q, axis, origin, extras = model.finalize(prm, q, P, Q)
+    lo, hi, term, _ = model.latent(prm, q, w > 0.5, sp, sr, has_rot)  # same span, re-zeroed q
 
     # configuration and inlier flags of every valid pose (not just the kept ones)
-    q_all, d2p_all, d2r_all = model.sq_residuals(prm, P_all, Q_all, sp, sr)
+    res_all = model.sq_residuals(prm, P_all, Q_all, sp, sr)
+    q_all = res_all[0]
     if type == "revolute":
         q_all = np.unwrap(q_all)
-        q_all -= q_all[0]
-    _, _, _, a_all = model.score(prm, P_all, Q_all, np.isin(np.arange(len(P_all)), np.flatnonzero(keep)[w > 0.5]), sp, sr, has_rot)
+        q_all = q_all - q_all[0]
+    _, d2p_all, d2r_all, a_all, _ = model.score(
+        prm, P_all, Q_all, None, sp, sr, has_rot, residuals=(q_all, res_all[1], res_all[2]), span=(lo, hi, term)
+    )
     a_all = np.log1p(-gamma) + a_all
     post_all = np.exp(a_all - np.logaddexp(a_all, np.log(gamma) + ll_out))
     inl = post_all > 0.5
