@@ -6,7 +6,7 @@ from kinograph.kinematics import FitConfig, select_structure, se3
 from kinograph.types import PoseTrack
 
 
-def chain_tracks(n=240, seed=0, noise=0.003):
+def chain_tracks(n=240, seed=0, noise=0.003, rot_noise=0.01):
     """base (static, arbitrary pose) → lid (revolute about z of base) → slider (prismatic along lid x)."""
     rng = np.random.default_rng(seed)
     s = np.linspace(0, 1, n)
@@ -27,7 +27,7 @@ def chain_tracks(n=240, seed=0, noise=0.003):
 
     def noisy(p, q):
         pn = p + rng.normal(scale=noise, size=p.shape)
-        qn = se3.quat_multiply(se3.rotvec_to_quat(rng.normal(scale=0.01, size=(n, 3))), q)
+        qn = se3.quat_multiply(se3.rotvec_to_quat(rng.normal(scale=rot_noise, size=(n, 3))), q)
         return pn, qn
 
     tracks = {

@@ -1,0 +1,68 @@
+"""URDF export of a kinematic graph.
+
+Every link frame is, at the first frame (all joint values 0), a pure translation of the graph's frame
+(the camera frame of the first image) to a point on its joint's axis; so each joint's ``<origin>`` has
+rpy = 0 and its ``<axis>`` is the learned axis itself. A part's tracked pose is its link frame followed
+by the translation back by that link's origin (``link_frames`` returns those origins). Limits are the
+observed range. Every link carries a small inertial so that MuJoCo (and any simulator) accepts it.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+from kinograph.io.atomic import write_text
+from kinograph.types import KinematicGraph
+
+_URDF_TYPE = {"revolute": "revolute", "prismatic": "prismatic", "rigid": "fixed"}
+
+
+def _name(s: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_]", "_", s) or "part"
+
+
+def link_frames(graph: KinematicGraph) -> dict[str, np.ndarray]:
+    """World position (graph frame, first frame) of every link's origin. Roots sit at the origin."""
+    origin = {p: np.zeros(3) for p in graph.parts}
+    for j in graph.joints:  # joints are listed parent-before-child (breadth-first)
+        origin[j.child] = np.asarray(j.origin, float) if j.type != "rigid" else origin[j.parent].copy()
+    return origin
+
+
+def graph_to_urdf(graph: KinematicGraph, name: str = "kinograph_object") -> str:
+    frames = link_frames(graph)
+    lines = ['<?xml version="1.0"?>', f"<robot name={quoteattr(_name(name))}>"]
+    lines.append('  <mujoco><compiler discardvisual="false" fusestatic="false" balanceinertia="true"/></mujoco>')
+    for p in graph.parts:
+        lines += [
+            f"  <link name={quoteattr(_name(p))}>",
+            "    <inertial>",
+            '      <origin xyz="0 0 0" rpy="0 0 0"/>',
+            '      <mass value="0.1"/>',
+            '      <inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/>',
+            "    </inertial>",
+            "  </link>",
+        ]
+    for j in graph.joints:
+        kind = _URDF_TYPE[j.type]
+        xyz = frames[j.child] - frames[j.parent]
+        lines.append(f"  <joint name={quoteattr(_name(j.parent) + '__' + _name(j.child))} type={quoteattr(kind)}>")
+        lines.append(f"    <parent link={quoteattr(_name(j.parent))}/>")
+        lines.append(f"    <child link={quoteattr(_name(j.child))}/>")
+        lines.append(f'    <origin xyz="{xyz[0]:.6f} {xyz[1]:.6f} {xyz[2]:.6f}" rpy="0 0 0"/>')
+        if kind != "fixed":
+            a = np.asarray(j.axis, float)
+            lo, hi = float(j.range[0]), float(j.range[1])
+            lines.append(f'    <axis xyz="{a[0]:.9f} {a[1]:.9f} {a[2]:.9f}"/>')
+            lines.append(f'    <limit lower="{lo:.6f}" upper="{hi:.6f}" effort="10" velocity="1"/>')
+        lines.append("  </joint>")
+    lines.append("</robot>")
+    return "\n".join(lines) + "\n"
+
+
+def write_urdf(path: str | Path, graph: KinematicGraph, name: str = "kinograph_object") -> None:
+    write_text(path, graph_to_urdf(graph, name))

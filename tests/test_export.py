@@ -1,0 +1,53 @@
+"""graph.json and URDF export; the URDF loads in MuJoCo and replays the observed motion."""
+
+import json
+import xml.etree.ElementTree as ET
+
+import numpy as np
+
+from kinograph.export import write_graph_json, write_urdf
+from kinograph.export.replay import replay_error
+from kinograph.kinematics import FitConfig, select_structure
+
+from test_structure import chain_tracks
+
+
+def test_urdf_round_trip_exact_on_noise_free_motion(tmp_path):
+    tracks, _ = chain_tracks(n=120, seed=3, noise=0.0, rot_noise=0.0)
+    graph = select_structure(tracks, FitConfig(sigma_pos=0.002, sigma_rot=0.01))
+    write_urdf(tmp_path / "m.urdf", graph)
+    med, mx, rot = replay_error(tmp_path / "m.urdf", graph, tracks)
+    assert mx < 1e-4 and rot < 1e-4, (med, mx, rot)
+
+
+def test_urdf_round_trip(tmp_path):
+    tracks, _ = chain_tracks(n=200, seed=4, noise=0.002)
+    graph = select_structure(tracks, FitConfig(sigma_pos=0.003, sigma_rot=0.01))
+    urdf = tmp_path / "model.urdf"
+    write_urdf(urdf, graph)
+    root = ET.parse(urdf).getroot()
+    assert root.tag == "robot"
+    joints = {j.get("name"): j.get("type") for j in root.findall("joint")}
+    assert joints == {"background__lid": "revolute", "lid__slider": "prismatic"}
+    for j in root.findall("joint"):
+        lim = j.find("limit")
+        assert float(lim.get("lower")) <= float(lim.get("upper"))
+        assert abs(np.linalg.norm([float(x) for x in j.find("axis").get("xyz").split()]) - 1) < 1e-6
+    med, mx, rot = replay_error(urdf, graph, tracks)
+    # 2 mm / 0.01 rad of noise per pose: q(t) is estimated from noisy relative poses, and the
+    # comparison is against noisy observations, so ~1 cm median over a 0.4 m lever arm is the floor
+    assert med < 0.015, (med, mx, rot)
+    assert rot < 0.04
+
+
+def test_graph_json(tmp_path):
+    tracks, _ = chain_tracks(n=100, seed=5)
+    graph = select_structure(tracks)
+    p = tmp_path / "graph.json"
+    write_graph_json(p, graph, {"source": "test"})
+    d = json.loads(p.read_text())
+    assert d["conventions"]["quaternion_order"] == "x, y, z, w"
+    assert d["source"] == "test"
+    assert {j["type"] for j in d["joints"]} <= {"rigid", "prismatic", "revolute"}
+    for j in d["joints"]:
+        assert set(j["bic"]) == {"rigid", "prismatic", "revolute"} and j["evidence"] == "vision"
