@@ -1,5 +1,182 @@
-"""CLI commands of the language stage (registered on the main app when imported)."""
+"""CLI commands of the language stage: ``ground`` and ``bench language`` (logic in kinograph.language)."""
 
 from __future__ import annotations
 
-from kinograph.cli import app, bench_app  # noqa: F401
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from kinograph.cli import app, bench_app
+from kinograph.errors import InputError
+
+NO_VERB_NOTE = "no motion verb found: the vision result is used unchanged"
+
+
+def _read_captions(path: Path) -> list[tuple[int, str]]:
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise InputError(f"{path}: is a directory, expected a text file") from None
+    except OSError as e:
+        raise InputError(f"{path}: cannot read ({e.strerror})") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        line = raw[: e.start].count(b"\n") + 1
+        raise InputError(f"{path}:{line}: not UTF-8 text") from None
+    out = [(i, ln.strip()) for i, ln in enumerate(text.splitlines(), 1) if ln.strip()]
+    if not out:
+        raise InputError(f"{path}: no captions (the file is empty)")
+    return out
+
+
+@app.command()
+def ground(
+    caption: Optional[str] = typer.Argument(None, help="The caption to ground (omit when using --file)."),
+    file: Optional[Path] = typer.Option(None, "--file", "-f", help="Text file with one caption per line (blank lines skipped); prints a JSON list with --json."),
+    grounder: str = typer.Option("hard", "--grounder", "-g", help="Verb grounder: dictionary (the paper's Fig. 3), hard (embedding + margin) or soft (calibrated softmax)."),
+    backend: str = typer.Option("glove", "--backend", "-b", help="Embedding backend for hard/soft: glove (default, offline) or minilm (needs kinograph[minilm])."),
+    margin: Optional[float] = typer.Option(None, "--margin", help="Cosine-distance margin for hard/soft (default: the backend's measured value)."),
+    temperature: Optional[float] = typer.Option(None, "--temperature", help="Softmax temperature for soft (default: the backend's calibrated value)."),
+    nouns: bool = typer.Option(True, "--nouns/--no-nouns", help="Use the noun as evidence too (drawer -> slide, door -> hinge)."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON instead of a table."),
+) -> None:
+    """Parse captions and ground each motion verb to a kinematic type (prismatic / revolute / ambiguous)."""
+    from kinograph.language import make_grounder
+
+    if (caption is None) == (file is None):
+        raise InputError("ground: give either a CAPTION or --file F (not both, not neither)")
+    items = _read_captions(file) if file is not None else [(0, caption or "")]
+    g = make_grounder(grounder, backend, margin, temperature)
+    results = []
+    for (line, text), ms in zip(items, _ground_lines(items, g, nouns, file)):
+        entry: dict = {"caption": text, "mentions": [m.to_dict() for m in ms]}
+        if file is not None:
+            entry["line"] = line
+        if not ms:
+            entry["note"] = NO_VERB_NOTE
+        results.append(entry)
+    if as_json:
+        typer.echo(json.dumps(results if file is not None else results[0], indent=2))
+        return
+    _print_table(results, g.describe() + (" + nouns" if nouns else ""))
+
+
+def _ground_lines(items, g, nouns: bool, file: Optional[Path]):
+    from kinograph.language import ground_caption, ground_many
+
+    texts = [t for _, t in items]
+    if file is None:
+        return [ground_caption(texts[0], g, noun_evidence=nouns)]
+    try:
+        return ground_many(texts, g, noun_evidence=nouns)
+    except InputError as e:
+        if file is None:
+            raise
+        # report the file line instead of the batch index
+        msg = str(e)
+        if msg.startswith("caption "):
+            idx = int(msg.split(":", 1)[0].split()[1]) - 1
+            raise InputError(f"{file}:{items[idx][0]}:{msg.split(':', 1)[1]}") from None
+        raise
+
+
+def _console():
+    import sys
+
+    from rich.console import Console
+
+    return Console() if sys.stdout.isatty() else Console(width=150)
+
+
+def _print_table(results: list[dict], title: str) -> None:
+    from rich.table import Table
+
+    con = _console()
+    for r in results:
+        if not r["mentions"]:
+            con.print(f"{r['caption']}\n[yellow]{NO_VERB_NOTE}[/yellow]")
+            continue
+        t = Table(title=f"{r['caption']}", caption=title, title_justify="left")
+        for col in ("noun", "head", "verb", "type", "p(prismatic)", "p(revolute)"):
+            t.add_column(col, justify="right" if col.startswith("p(") else "left")
+        for m in r["mentions"]:
+            t.add_row(m["noun"] or "-", m["head"] or "-", m["verb"], m["type"], f"{m['p']['prismatic']:.3f}", f"{m['p']['revolute']:.3f}")
+        con.print(t)
+
+
+@bench_app.command("language")
+def bench_language(
+    backend: list[str] = typer.Option(["glove"], "--backend", "-b", help="Backends to report (repeat; glove, minilm). minilm needs kinograph[minilm]."),
+    margin: list[float] = typer.Option([], "--margin", help="Margins to report (repeat; default 0, 0.02, 0.05, 0.1 and the backend's measured default)."),
+    calibrate: bool = typer.Option(False, "--calibrate", help="Re-measure each backend's default margin and temperature and rewrite data/language/calibration.json."),
+    speed: bool = typer.Option(True, "--speed/--no-speed", help="Also measure cold start and per-caption parse + ground time."),
+    repeats: int = typer.Option(3, "--repeats", min=1, help="Repetitions for the timings (medians are reported)."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON instead of tables."),
+) -> None:
+    """Grounding accuracy on the paper's dictionary verbs (seeds excluded) and on the bundled
+    captions, per backend x margin x grounder, with and without noun evidence; plus speed."""
+    from rich.table import Table
+
+    from kinograph.language import evaluation as ev
+    from kinograph.language import make_grounder
+
+    con = _console()
+    out: dict = {}
+    if calibrate:
+        out["calibration"] = ev.write_calibration(list(backend))
+    rows = ev.accuracy_table(list(backend), list(margin) or None)
+    out["accuracy"] = rows
+    found, n = ev.parse_recall()
+    out["parse_recall"] = {"found": found, "total": n}
+    if speed:
+        sp = {}
+        for b in backend:
+            for gname in ("hard", "soft"):
+                sp[f"{gname}/{b}"] = {**ev.cold_start(gname, b, repeats), **ev.warm_speed(make_grounder(gname, b), repeats)}
+        out["speed"] = sp
+    if as_json:
+        typer.echo(json.dumps(out, indent=2))
+        return
+    if calibrate:
+        t = Table(title="Calibration (written to data/language/calibration.json)")
+        for c in ("backend", "hard margin", "utility", "dict acc", "caption acc (nouns)", "temperature", "soft margin", "soft utility", "soft caption acc (nouns)"):
+            t.add_column(c)
+        for b, c in out["calibration"].items():
+            t.add_row(
+                b, f"{c['margin']:g}", f"{c['utility']:.3f}", f"{c['dictionary_accuracy']:.3f}", f"{c['caption_accuracy_nouns_on']:.3f}",
+                f"{c['temperature']:g}", f"{c['soft_margin']:g}", f"{c['soft_utility']:.3f}", f"{c['soft_caption_accuracy_nouns_on']:.3f}",
+            )
+        con.print(t)
+    dn = rows[0]["dict_total"]
+    cn = rows[0]["caption_total"]
+    t = Table(title=f"Grounding accuracy: {dn} dictionary verbs (seeds excluded; shared verbs = ambiguous) and {cn} caption mentions")
+    for c in ("grounder", "backend", "margin", "T", "dict acc", "dict ambig.", "dict utility", "caption acc", "caption acc +nouns", "caption ambig. (+nouns)", "utility +nouns"):
+        t.add_column(c, justify="left" if c in ("grounder", "backend") else "right")
+    for r in rows:
+        t.add_row(
+            r["grounder"],
+            r["backend"],
+            "-" if r["margin"] is None else f"{r['margin']:g}",
+            "-" if r["temperature"] is None else f"{r['temperature']:g}",
+            f"{r['dict_correct']}/{dn} ({r['dict_correct'] / dn:.0%})",
+            str(r["dict_ambiguous"]),
+            f"{r['dict_utility']:+.2f}",
+            f"{r['caption_correct_nouns_off']}/{cn} ({r['caption_correct_nouns_off'] / cn:.0%})",
+            f"{r['caption_correct_nouns_on']}/{cn} ({r['caption_correct_nouns_on'] / cn:.0%})",
+            f"{r['caption_ambiguous_nouns_off']} ({r['caption_ambiguous_nouns_on']})",
+            f"{r['caption_utility_nouns_on']:+.2f}",
+        )
+    con.print(t)
+    con.print(f"parser found the labelled part in {found}/{n} captions")
+    if speed:
+        t = Table(title=f"Speed (medians of {repeats}; goals: cold start <= 3 s, parse + ground <= 20 ms)")
+        for c in ("grounder", "process wall s", "load + 1st caption s", "captions", "median ms", "p95 ms", "max ms"):
+            t.add_column(c, justify="right")
+        for k, s in out["speed"].items():
+            t.add_row(k, f"{s['process_s']:.2f}", f"{s['load_and_first_caption_s']:.2f}", str(s["captions"]), f"{s['median_ms']:.2f}", f"{s['p95_ms']:.2f}", f"{s['max_ms']:.2f}")
+        con.print(t)

@@ -1,0 +1,295 @@
+"""Fusion of vision and language (paper §3.D, eqs. 6-8): nouns <-> parts, combined BIC, spanning tree.
+
+Given the part tracks (vision, D_v) and the caption's Mentions (language, D_l):
+
+1. **Noun groups.** Mentions are grouped by the part they name: by noun phrase, with a phrase
+   merged into a longer one when that is its only extension ("door" -> "fridge door", but
+   "wheel" stays apart from both "front wheel" and "back wheel"). A mention without a noun is a
+   group of its own. A group's lingual log-likelihood per type is the sum over its mentions of
+   log max(p(M), p_floor) (verbs are independent observations), *shifted so that the best moving
+   type scores 0*; ``rigid`` scores 0 too. So the lingual term only ever penalises the moving type a
+   caption argues against, never rewards rigid (a motion verb is not evidence for "no motion")
+   nor penalises it (the paper's verbs say nothing about rigidity: rigid vs. moving stays vision's
+   call), and an ambiguous verb (0.5/0.5) changes nothing at all. ``p_floor`` (default 1e-3,
+   i.e. at most 2·6.9 ≈ 13.8 BIC units) keeps a hard 1/0 verb from overruling overwhelming visual
+   evidence: the fused model can still follow vision when the caption is wrong.
+2. **Alignment.** Every injective assignment of groups to the moving parts is enumerated
+   (itertools.permutations; when there are more groups than parts, every choice of which groups
+   to place). ``background`` is never a target: it is the static reference, and a verb describes
+   the motion of a moving part relative to it or to another part. Every placeable group *is*
+   placed (otherwise a caption that contradicts vision would simply be left out).
+3. **Combined BIC per edge** (eq. 8): for the pair (i, j) and model M,
+   BIC(M) = −2 (log p(D_v | M, θ̂) + log p(D_l | M)) + k log(n_v + n_l), with n_v the visual
+   observations of the fit and n_l the mentions applied. A mention describes how its part moves
+   relative to its neighbour in the tree, which is not known while edges are scored; an edge
+   between two named parts therefore takes whichever of the two groups explains it better (lower
+   BIC); an edge with one named part takes that part's group; an edge with none keeps its visual BIC.
+4. The assignment with the lowest total combined BIC over its minimum spanning tree (cost
+   BIC/2 ≈ −log p) wins; :func:`kinograph.kinematics.spanning_tree` builds the graph.
+
+With no motion verb (no mentions) every cost equals the vision-only cost, so the result is the
+vision-only graph of :func:`kinograph.kinematics.select_structure`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from itertools import permutations
+from typing import Any
+
+import networkx as nx
+
+from kinograph.errors import InputError, KinographError
+from kinograph.kinematics import FitConfig, Selection, fit_pairs, spanning_tree
+from kinograph.language.grounders import Grounder, Mention
+from kinograph.types import KinematicGraph, PoseTrack
+
+MOVING = ("prismatic", "revolute")
+
+
+@dataclass(frozen=True)
+class FusionConfig:
+    """fit: model-fitting settings. p_floor: smallest lingual likelihood used (see module doc).
+    background: name of the static part (never a mention target). max_assignments: refuse
+    alignment problems larger than this."""
+
+    fit: FitConfig = field(default_factory=FitConfig)
+    p_floor: float = 1e-3
+    background: str = "background"
+    max_assignments: int = 200_000
+
+
+@dataclass(frozen=True)
+class NounGroup:
+    """The mentions naming one part. ``lingual[M]`` = shifted Σ log p(D_l | M) (≤ 0; rigid = 0)."""
+
+    key: str
+    mentions: tuple[Mention, ...]
+    lingual: dict[str, float]
+
+    @property
+    def n(self) -> int:
+        return len(self.mentions)
+
+    @property
+    def informative(self) -> bool:
+        return any(v != 0.0 for v in self.lingual.values())
+
+
+@dataclass(frozen=True)
+class EdgeScore:
+    """Scores of one part pair under the chosen assignment. BICs keyed by model type."""
+
+    parent: str
+    child: str
+    bic: dict[str, float]
+    vision_bic: dict[str, float]
+    lingual: dict[str, float]
+    group: str | None
+    n_lingual: int
+    type: str
+    vision_type: str
+    cost: float
+    evidence: str
+
+
+@dataclass(frozen=True)
+class FusionResult:
+    """graph: the fused kinematic graph. assignment: noun group -> part. edges: every scored pair.
+    total_bic: Σ combined BIC over the tree edges. groups: the noun groups used."""
+
+    graph: KinematicGraph
+    assignment: dict[str, str]
+    edges: dict[tuple[str, str], EdgeScore]
+    total_bic: float
+    groups: tuple[NounGroup, ...]
+    assignments_tried: int
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "graph": self.graph.to_dict(with_q=False),
+            "assignment": dict(self.assignment),
+            "total_bic": float(self.total_bic),
+            "assignments_tried": self.assignments_tried,
+            "edges": [
+                {
+                    "parent": e.parent,
+                    "child": e.child,
+                    "type": e.type,
+                    "vision_type": e.vision_type,
+                    "evidence": e.evidence,
+                    "group": e.group,
+                    "bic": {k: float(v) for k, v in e.bic.items()},
+                    "vision_bic": {k: float(v) for k, v in e.vision_bic.items()},
+                }
+                for e in self.edges.values()
+            ],
+        }
+
+
+# ----------------------------------------------------------------------------------------------
+def _merge_keys(phrases: list[str]) -> dict[str, str]:
+    """phrase -> canonical phrase: merge a phrase into its unique longer extension."""
+    uniq = list(dict.fromkeys(phrases))
+    out = {}
+    for p in uniq:
+        words = set(p.split())
+        ext = [q for q in uniq if q != p and words < set(q.split())]
+        out[p] = ext[0] if len(ext) == 1 else p
+    # follow chains ("door" -> "fridge door" -> "big fridge door")
+    for p in out:
+        seen = {p}
+        while out[out[p]] != out[p] and out[out[p]] not in seen:
+            seen.add(out[p])
+            out[p] = out[out[p]]
+    return out
+
+
+def group_mentions(mentions: list[Mention], p_floor: float = 1e-3) -> list[NounGroup]:
+    """Group mentions by the part they name (see module docstring) and total their likelihoods."""
+    if not 0 < p_floor < 0.5:
+        raise KinographError(f"p_floor must be in (0, 0.5), got {p_floor}")
+    canon = _merge_keys([m.noun for m in mentions if m.noun])
+    groups: dict[str, list[Mention]] = {}
+    for i, m in enumerate(mentions):
+        key = canon[m.noun] if m.noun else f"<{m.verb}#{i}>"
+        groups.setdefault(key, []).append(m)
+    out = []
+    for key, ms in groups.items():
+        ll = {t: sum(math.log(max(float(m.p[t]), p_floor)) for m in ms) for t in MOVING}
+        top = max(ll.values())
+        lingual = {"rigid": 0.0, **{t: ll[t] - top for t in MOVING}}
+        out.append(NounGroup(key, tuple(ms), lingual))
+    return out
+
+
+def _edge_options(sel: Selection, group: NounGroup | None) -> tuple[dict[str, float], int]:
+    """Combined BIC by type for one pair given one noun group (None: vision only)."""
+    if group is None:
+        return {t: m.bic for t, m in sel.models.items()}, 0
+    nl = group.n
+    out = {}
+    for t, m in sel.models.items():
+        n = max(int(m.n), 1)
+        out[t] = m.bic + m.k * (math.log(n + nl) - math.log(n)) - 2.0 * group.lingual.get(t, 0.0)
+    return out, nl
+
+
+def _score_edge(sel: Selection, cands: list[NounGroup]) -> tuple[dict[str, float], NounGroup | None, int]:
+    if not cands:
+        b, nl = _edge_options(sel, None)
+        return b, None, nl
+    best = None
+    for g in cands:
+        b, nl = _edge_options(sel, g)
+        v = min(b.values())
+        if best is None or v < best[0]:
+            best = (v, b, g, nl)
+    assert best is not None
+    return best[1], best[2], best[3]
+
+
+def _assignments(groups: list[NounGroup], targets: list[str]):
+    """Yield dicts part -> group, every maximal injective matching."""
+    if not groups or not targets:
+        yield {}
+        return
+    if len(groups) <= len(targets):
+        for perm in permutations(targets, len(groups)):
+            yield dict(zip(perm, groups))
+    else:
+        for perm in permutations(groups, len(targets)):
+            yield dict(zip(targets, perm))
+
+
+def _n_assignments(g: int, t: int) -> int:
+    if g == 0 or t == 0:
+        return 1
+    a, b = max(g, t), min(g, t)
+    return math.perm(a, b)
+
+
+def fuse(
+    tracks: dict[str, PoseTrack],
+    mentions: list[Mention] | str,
+    grounder: Grounder | str | None = None,
+    config: FusionConfig = FusionConfig(),
+    *,
+    selections: dict[tuple[str, str], Selection] | None = None,
+    frame: str = "input",
+) -> FusionResult:
+    """Fuse part tracks with a caption's mentions (or a caption string, grounded with ``grounder``,
+    default hard/GloVe). ``selections`` may pass precomputed :func:`fit_pairs` results."""
+    if len(tracks) < 2:
+        raise InputError(f"fusion needs at least 2 part tracks, got {len(tracks)}")
+    if isinstance(mentions, str):
+        from kinograph.language import ground_caption
+
+        mentions = ground_caption(mentions, grounder if grounder is not None else "hard")
+    parts = list(tracks)
+    groups = group_mentions(list(mentions), config.p_floor)
+    targets = [p for p in parts if p != config.background]
+    n_ass = _n_assignments(len(groups), len(targets))
+    if n_ass > config.max_assignments:
+        raise KinographError(
+            f"{len(groups)} named parts x {len(targets)} moving parts = {n_ass} assignments (limit {config.max_assignments})"
+        )
+    sels = selections if selections is not None else fit_pairs(tracks, config.fit)
+    if not sels:
+        raise InputError("no pair of parts is seen together in 3 or more frames")
+
+    best = None
+    tried = 0
+    for ass in _assignments(groups, targets):
+        tried += 1
+        G = nx.Graph()
+        G.add_nodes_from(parts)
+        scored = {}
+        for (a, b), sel in sels.items():
+            cands = [g for g in (ass.get(a), ass.get(b)) if g is not None]
+            bic, g, nl = _score_edge(sel, cands)
+            t = min(bic, key=bic.get)
+            scored[(a, b)] = (bic, g, nl, t)
+            G.add_edge(a, b, weight=bic[t] / 2.0)
+        T = nx.minimum_spanning_tree(G, weight="weight")
+        total = sum(2.0 * d["weight"] for _, _, d in T.edges(data=True))
+        if best is None or total < best[0] - 1e-9:
+            best = (total, ass, scored)
+    assert best is not None
+    total, ass, scored = best
+
+    edges: dict[tuple[str, str], tuple[Any, float, str]] = {}
+    scores: dict[tuple[str, str], tuple[dict[str, float], dict[str, float]]] = {}
+    details: dict[tuple[str, str], EdgeScore] = {}
+    for (a, b), (bic, g, nl, t) in scored.items():
+        sel = sels[(a, b)]
+        vb = {ty: m.bic for ty, m in sel.models.items()}
+        vt = sel.best.type
+        if g is None or not g.informative:
+            ev = "vision"
+        elif t != vt:
+            ev = "language"
+        elif g.lingual.get(t, 0.0) == 0.0 and t != "rigid":
+            ev = "both"  # the caption argued for the type vision chose
+        else:
+            ev = "vision"  # vision outweighed the caption (or chose rigid, on which verbs are silent)
+        lingual = dict(g.lingual) if g is not None else {ty: 0.0 for ty in sel.models}
+        edges[(a, b)] = (sel.models[t], bic[t] / 2.0, ev)
+        ll = {ty: m.log_likelihood + lingual.get(ty, 0.0) for ty, m in sel.models.items()}
+        scores[(a, b)] = (dict(bic), ll)
+        details[(a, b)] = EdgeScore(a, b, dict(bic), vb, lingual, g.key if g else None, nl, t, vt, bic[t] / 2.0, ev)
+
+    graph = spanning_tree(parts, edges, tracks, frame, scores=scores, config=config.fit)
+    joints = []
+    for j in graph.joints:
+        key = (j.parent, j.child) if (j.parent, j.child) in details else (j.child, j.parent)
+        d = details[key]
+        extra = {"vision_bic": dict(d.vision_bic), "lingual_log_p": dict(d.lingual), "noun": d.group, "n_lingual": d.n_lingual}
+        if d.group is not None:
+            grp = next(g for g in groups if g.key == d.group)
+            extra["mentions"] = [m.to_dict() for m in grp.mentions]
+        joints.append(replace(j, params={**j.params, **extra}))
+    graph = KinematicGraph(graph.parts, joints, graph.frame)
+    assignment = {g.key: part for part, g in ass.items()}
+    return FusionResult(graph, assignment, details, float(total), tuple(groups), tried)

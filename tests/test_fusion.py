@@ -1,0 +1,172 @@
+"""Fusion of vision and language: alignment, combined BIC, spanning tree (paper eqs. 6-8)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from kinograph.errors import InputError, KinographError
+from kinograph.fusion import FusionConfig, fuse, group_mentions
+from kinograph.kinematics import FitConfig, fit_pairs, select_structure
+from kinograph.language import DictionaryGrounder, Likelihood, Mention, ground_caption
+from kinograph.types import PoseTrack
+
+N = 40
+
+
+def _static(name="background", n=N):
+    return PoseTrack(np.zeros((n, 3)), np.tile([0, 0, 0, 1.0], (n, 1)), name=name)
+
+
+def _arc(name, deg=10.0, r=0.4, noise=0.004, seed=0, centre=(0.1, 0.0, 1.0), n=N):
+    """Position-only track along a short circular arc (vision alone prefers prismatic)."""
+    rng = np.random.default_rng(seed)
+    th = np.radians(np.linspace(0.0, deg, n))
+    c = np.asarray(centre)
+    P = c + np.stack([r * np.cos(th), np.zeros(n), r * np.sin(th)], 1) + rng.normal(0, noise, (n, 3))
+    return PoseTrack(P, None, name=name)
+
+
+def _line(name, length=0.3, noise=0.004, seed=1, start=(-0.3, 0.2, 1.2), n=N, there_and_back=False, direction=(1.0, 0.0, 0.0)):
+    rng = np.random.default_rng(seed)
+    u = np.linspace(0.0, 1.0, n)
+    s = length * (np.sin(np.pi * u) if there_and_back else u)[:, None]
+    P = np.asarray(start) + s * np.asarray(direction)[None, :] + rng.normal(0, noise, (n, 3))
+    return PoseTrack(P, None, name=name)
+
+
+@pytest.fixture(scope="module")
+def arc_tracks():
+    return {"background": _static(), "part1": _arc("part1")}
+
+
+@pytest.fixture(scope="module")
+def arc_sels(arc_tracks):
+    return fit_pairs(arc_tracks, FitConfig())
+
+
+def _joint(res, child):
+    return next(j for j in res.graph.joints if child in (j.child, j.parent))
+
+
+def test_fixture_is_visually_ambiguous(arc_sels):
+    sel = arc_sels[("background", "part1")]
+    assert sel.best.type == "prismatic"
+    gap = sel.models["revolute"].bic - sel.models["prismatic"].bic
+    assert 0 < gap < 13.8  # within what one clear verb (p_floor = 1e-3) can overturn
+
+
+def test_clear_caption_flips_ambiguous_edge(arc_tracks, arc_sels):
+    res = fuse(arc_tracks, ground_caption("The door rotates."), selections=arc_sels)
+    j = _joint(res, "part1")
+    assert j.type == "revolute" and j.evidence == "language"
+    assert res.assignment == {"door": "part1"}
+    assert j.bic["revolute"] < j.bic["prismatic"]
+    assert j.params["vision_bic"]["prismatic"] < j.params["vision_bic"]["revolute"]
+
+
+def test_ambiguous_caption_keeps_vision(arc_tracks, arc_sels):
+    vis = _joint(fuse(arc_tracks, [], selections=arc_sels), "part1")
+    for cap in ("The door moves.", "Someone pushes the door."):
+        ms = ground_caption(cap, DictionaryGrounder(), noun_evidence=False)
+        assert ms and all(m.type == "ambiguous" for m in ms)
+        j = _joint(fuse(arc_tracks, ms, selections=arc_sels), "part1")
+        assert j.type == vis.type == "prismatic"
+        assert j.evidence == "vision"
+
+
+def test_agreeing_caption_keeps_vision_and_says_both(arc_tracks, arc_sels):
+    j = _joint(fuse(arc_tracks, ground_caption("The drawer slides out."), selections=arc_sels), "part1")
+    assert j.type == "prismatic" and j.evidence == "both"
+
+
+def test_no_verb_caption_equals_vision_only(arc_tracks):
+    ms = ground_caption("A man stands next to the cabinet.")
+    assert ms == []
+    fused = fuse(arc_tracks, ms).graph
+    vis = select_structure(arc_tracks)
+    assert [(j.parent, j.child, j.type) for j in fused.joints] == [(j.parent, j.child, j.type) for j in vis.joints]
+    for a, b in zip(fused.joints, vis.joints):
+        np.testing.assert_allclose(a.axis, b.axis)
+        np.testing.assert_allclose(a.origin, b.origin)
+        assert a.bic == pytest.approx(b.bic)
+
+
+def test_caption_string_and_garbage(arc_tracks, arc_sels):
+    res = fuse(arc_tracks, "The door swivels.", grounder="dictionary", selections=arc_sels)
+    assert _joint(res, "part1").type == "revolute"
+    assert _joint(fuse(arc_tracks, "qwerty uiop", selections=arc_sels), "part1").type == "prismatic"
+    with pytest.raises(InputError, match="empty"):
+        fuse(arc_tracks, "   ", selections=arc_sels)
+    with pytest.raises(InputError):
+        fuse({"background": _static()}, [])
+
+
+def test_hard_zero_likelihood_does_not_overrule_strong_vision():
+    """A 90-degree arc stays revolute against a wrong "slides" (likelihood 0, floored at p_floor)."""
+    tracks = {"background": _static(), "part1": _arc("part1", deg=90.0)}
+    ms = ground_caption("The door slides.", DictionaryGrounder())
+    assert ms[0].p.revolute == 0.0
+    j = _joint(fuse(tracks, ms), "part1")
+    assert j.type == "revolute" and j.evidence == "vision"
+
+
+def test_alignment_picks_consistent_assignment():
+    """Two moving parts with neutral names; the caption names both. Only one assignment is consistent."""
+    # the drawer goes out and back (along y) while the door opens, so neither moves along a line
+    # relative to the other and both attach to the background
+    drawer = _line("partA", there_and_back=True, seed=10, direction=(0.0, 1.0, 0.0))
+    tracks = {"background": _static(), "partA": drawer, "partB": _arc("partB", r=1.0, seed=0)}
+    res = fuse(tracks, ground_caption("The drawer is pulled out and the door swings."))
+    assert res.assignment == {"drawer": "partA", "door": "partB"}
+    assert res.assignments_tried == 2
+    assert _joint(res, "partB").type == "revolute"
+    assert _joint(res, "partA").type == "prismatic"
+    # background is never a target, and every edge of the tree touches the background here
+    assert "background" not in res.assignment.values()
+    assert {j.parent for j in res.graph.joints} == {"background"}
+
+
+def test_more_mentions_than_parts(arc_tracks, arc_sels):
+    ms = ground_caption("The drawer slides out, the lid spins and the door rotates.")
+    assert len({m.head for m in ms}) == 3
+    res = fuse(arc_tracks, ms, selections=arc_sels)
+    assert len(res.assignment) == 1 and res.assignments_tried == 3
+    # lowest total BIC (the paper's criterion): the part takes the noun that agrees with vision
+    assert res.assignment == {"drawer": "part1"}
+    assert _joint(res, "part1").type == "prismatic" and _joint(res, "part1").evidence == "both"
+
+
+def test_group_mentions_shift_and_merge():
+    m = lambda noun, p: Mention(noun, noun.split()[-1] if noun else "", "x", "ambiguous", Likelihood(p, 1 - p))
+    groups = {g.key: g for g in group_mentions([m("door", 0.2), m("fridge door", 0.1), m("front wheel", 0.5), m("back wheel", 0.0), m("wheel", 0.9), m("", 1.0)])}
+    assert set(groups) == {"fridge door", "front wheel", "back wheel", "wheel", "<x#5>"}  # "wheel" is ambiguous: not merged
+    assert groups["fridge door"].n == 2
+    for g in groups.values():
+        assert g.lingual["rigid"] == 0.0
+        assert max(g.lingual["prismatic"], g.lingual["revolute"]) == 0.0
+        assert min(g.lingual.values()) >= 2 * np.log(1e-3) - 1e-9
+    assert not groups["front wheel"].informative
+    with pytest.raises(KinographError):
+        group_mentions([], p_floor=0.7)
+
+
+def test_assignment_limit():
+    tracks = {"background": _static(), **{f"p{i}": _line(f"p{i}", seed=i) for i in range(3)}}
+    ms = [Mention(f"part{i}", f"part{i}", "slide", "prismatic", Likelihood(1, 0)) for i in range(3)]
+    with pytest.raises(KinographError, match="assignments"):
+        fuse(tracks, ms, config=FusionConfig(max_assignments=5), selections={})
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 10_000), deg=st.floats(5.0, 60.0))
+def test_ambiguous_mentions_never_change_vision(seed, deg):
+    tracks = {"background": _static(), "part1": _arc("part1", deg=deg, seed=seed)}
+    sels = fit_pairs(tracks, FitConfig())
+    amb = [Mention("door", "door", "move", "ambiguous", Likelihood(0.5, 0.5))]
+    a = fuse(tracks, amb, selections=sels)
+    b = fuse(tracks, [], selections=sels)
+    assert [j.type for j in a.graph.joints] == [j.type for j in b.graph.joints]
+    assert a.total_bic >= b.total_bic - 1e-6  # only the k log(n + n_l) term may add
