@@ -51,12 +51,13 @@ MOVING = ("prismatic", "revolute")
 @dataclass(frozen=True)
 class FusionConfig:
     """fit: model-fitting settings. p_floor: smallest lingual likelihood used (see module doc).
-    background: name of the static part (never a mention target). max_assignments: refuse
+    background: names of the static part (never a mention target; the vision pipeline and ground
+    truth call it ``world``). max_assignments: refuse
     alignment problems larger than this."""
 
     fit: FitConfig = field(default_factory=FitConfig)
     p_floor: float = 1e-3
-    background: str = "background"
+    background: tuple[str, ...] = ("world", "background")
     max_assignments: int = 200_000
 
 
@@ -229,7 +230,7 @@ def fuse(
         mentions = ground_caption(mentions, grounder if grounder is not None else "hard")
     parts = list(tracks)
     groups = group_mentions(list(mentions), config.p_floor)
-    targets = [p for p in parts if p != config.background]
+    targets = [p for p in parts if p not in config.background]
     n_ass = _n_assignments(len(groups), len(targets))
     if n_ass > config.max_assignments:
         raise KinographError(

@@ -40,6 +40,8 @@ from kinograph.cli import kinematics as _kinematics  # noqa: E402,F401
 from kinograph.cli import sim as _sim  # noqa: E402,F401
 from kinograph.cli import vision as _vision  # noqa: E402,F401
 from kinograph.cli import language as _language  # noqa: E402,F401
+from kinograph.cli import learn as _learn  # noqa: E402,F401
+from kinograph.cli import evaluation as _evaluation  # noqa: E402,F401
 
 
 def main(argv: list[str] | None = None) -> None:

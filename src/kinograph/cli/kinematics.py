@@ -202,6 +202,7 @@ def bench_fit(
     repeats: int = typer.Option(7, help="Timed repetitions per track length (the median is reported)."),
     sizes: str = typer.Option("100,1000,10000", help="Comma-separated track lengths."),
     json_out: Optional[Path] = typer.Option(None, "--json", help="Also write the results as JSON here."),
+    readme: Optional[Path] = typer.Option(None, "--readme", help="Replace the bench-fit section of this README."),
 ) -> None:
     """Speed, memory and real-data accuracy of model fitting (all three models per track)."""
     from kinograph.eval.bench_fit import run_bench_fit
@@ -212,4 +213,4 @@ def bench_fit(
         from kinograph.errors import InputError
 
         raise InputError(f"--sizes: expected comma-separated integers, got {sizes!r}") from None
-    run_bench_fit(ns, repeats, json_out, make_console())
+    run_bench_fit(ns, repeats, json_out, make_console(), readme)

@@ -15,6 +15,7 @@ from kinograph.io.atomic import write_text
 from kinograph.io.tracks import read_track
 from kinograph.kinematics import FitConfig, fit_all
 from kinograph.kinematics.synthetic import make_track
+from kinograph.eval.readme import markdown_table, update_section
 from kinograph.eval.real_tracks import real_logs
 
 
@@ -35,7 +36,8 @@ def _peak_mb(track, cfg) -> float:
     return peak / 2**20
 
 
-def run_bench_fit(sizes: list[int], repeats: int, json_out: Path | None, console: Console) -> dict:
+def run_bench_fit(sizes: list[int], repeats: int, json_out: Path | None, console: Console,
+                  readme: Path | None = None) -> dict:
     cfg = FitConfig()
     rows = []
     for full in (False, True):
@@ -109,7 +111,55 @@ def run_bench_fit(sizes: list[int], repeats: int, json_out: Path | None, console
         f"labelled logs correct: [bold]{n_ok}/{n_lab}[/bold]; median fit time per real log "
         f"{1000 * float(np.median(times)):.1f} ms (max {1000 * max(times):.1f} ms)"
     )
-    result = {"speed": rows, "real": acc, "real_correct": n_ok, "real_labelled": n_lab}
+    result = {
+        "speed": rows,
+        "real": acc,
+        "real_correct": n_ok,
+        "real_labelled": n_lab,
+        "real_median_ms": 1000 * float(np.median(times)),
+        "repeats": repeats,
+    }
     if json_out:
         write_text(json_out, json.dumps(result, indent=2))
+    if readme:
+        update_section(readme, "bench-fit", to_markdown(result))
+        console.print(f"updated the bench-fit section of {readme}")
     return result
+
+
+def to_markdown(r: dict) -> str:
+    speed = markdown_table(
+        ["poses", "orientation", "ms, drawer-like track", "ms, door-like track", "µs / pose", "peak MiB"],
+        [
+            [
+                str(x["poses"]),
+                "yes" if x["full_pose"] else "no",
+                f"{x['median_ms_prismatic_track']:.1f}",
+                f"{x['median_ms_revolute_track']:.1f}",
+                f"{x['us_per_pose']:.1f}",
+                f"{x['peak_mb']:.1f}",
+            ]
+            for x in r["speed"]
+        ],
+        ["r", "c", "r", "r", "r", "r"],
+    )
+    real = markdown_table(
+        ["folder", "label", "logs", "correct", "selected"],
+        [
+            [
+                a["folder"],
+                a["label"] or "—",
+                str(a["logs"]),
+                f"{a['correct']}/{a['logs']}" if a["label"] else "—",
+                ", ".join(f"{k} {v}" for k, v in a["selected"].items()),
+            ]
+            for a in r["real"]
+        ],
+    )
+    return (
+        f"Median wall time of fitting all three models (median of {r['repeats']} runs; synthetic tracks with "
+        "5 mm noise and 10 % outliers; peak = traced numpy/Python allocations):\n\n"
+        f"{speed}\n\nReal recorded tracks, default settings, no per-file tuning: "
+        f"**{r['real_correct']}/{r['real_labelled']}** labelled logs right "
+        f"(median {r['real_median_ms']:.0f} ms a log):\n\n{real}\n"
+    )

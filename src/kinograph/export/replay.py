@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kinograph.export.urdf import _name, link_frames
+from kinograph.export.urdf import _name
 from kinograph.kinematics import se3
 from kinograph.types import KinematicGraph, PoseTrack
 
@@ -16,45 +16,51 @@ from kinograph.types import KinematicGraph, PoseTrack
 def replay_error(urdf_path: str | Path, graph: KinematicGraph, tracks: dict[str, PoseTrack]):
     """Median / max position error (m) and median orientation error (rad) over all parts and frames.
 
-    Each part's observed motion relative to its first frame, P(t)·P(0)⁻¹, is compared with the URDF's
-    forward kinematics at the joint values q(t) of the graph (frames where a q is unknown are skipped).
+    Per part, from its first frame f0 where it is seen and every joint value is known: the observed
+    pose P(t) is compared with the URDF's forward kinematics, L(t)·L(f0)⁻¹·P(f0), at the graph's
+    joint values q(t). Frames where the part is unseen or a q is unknown are skipped.
     """
     os.environ.setdefault("MUJOCO_GL", "egl")
     import mujoco
 
     model = mujoco.MjModel.from_xml_path(str(urdf_path))
     data = mujoco.MjData(model)
-    frames = link_frames(graph)
     n = len(next(iter(tracks.values())))
-    qadr = []
+    joints = []
     for j in graph.joints:
-        if j.type == "rigid":
-            continue
-        jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, _name(j.parent) + "__" + _name(j.child))
-        qadr.append((j, model.jnt_qposadr[jid]))
-    pos_err, rot_err = [], []
-    for t in range(n):
+        if j.type != "rigid":
+            jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, _name(j.parent) + "__" + _name(j.child))
+            joints.append((j, model.jnt_qposadr[jid]))
+    bodies = {p: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, _name(p)) for p in tracks}
+    known = np.ones(n, dtype=bool)
+    for j, _ in joints:
+        known &= np.isfinite(j.q)
+    link_p = {p: np.full((n, 3), np.nan) for p in tracks}
+    link_q = {p: np.full((n, 4), np.nan) for p in tracks}
+    for t in np.flatnonzero(known):
         data.qpos[:] = 0
-        ok = True
-        for j, adr in qadr:
-            if not np.isfinite(j.q[t]):
-                ok = False
-                break
+        for j, adr in joints:
             data.qpos[adr] = j.q[t]
-        if not ok:
-            continue
         mujoco.mj_kinematics(model, data)
-        for part, tr in tracks.items():
-            if tr.orientations is None or not (tr.valid[t] and tr.valid[0]):
-                continue
-            bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, _name(part))
-            lp = data.xpos[bid].copy()
-            lq = se3.canonical_quat(np.roll(data.xquat[bid], -1))  # MuJoCo (w,x,y,z) → (x,y,z,w)
-            # predicted motion M = Link(t) · Trans(−L0); predicted pose = M · P(0)
-            mp, mq = se3.compose(lp, lq, -frames[part], np.array([0, 0, 0, 1.0]))
-            pp, pq = se3.compose(mp, mq, tr.positions[0], tr.orientations[0])
-            pos_err.append(float(np.linalg.norm(pp - tr.positions[t])))
-            rot_err.append(float(se3.quat_angle(pq, tr.orientations[t])))
+        for p, bid in bodies.items():
+            link_p[p][t] = data.xpos[bid]
+            link_q[p][t] = np.roll(data.xquat[bid], -1)  # MuJoCo (w, x, y, z) → (x, y, z, w)
+    pos_err, rot_err = [], []
+    for part, tr in tracks.items():
+        if tr.orientations is None:
+            continue
+        ok = np.flatnonzero(known & tr.valid)
+        if len(ok) == 0:
+            continue
+        f0 = ok[0]
+        # motion of the link since f0, applied to the observed pose at f0
+        ip, iq = se3.invert(link_p[part][f0], link_q[part][f0])
+        mp, mq = se3.compose(link_p[part][ok], link_q[part][ok], np.broadcast_to(ip, (len(ok), 3)),
+                             np.broadcast_to(iq, (len(ok), 4)))
+        pp, pq = se3.compose(mp, mq, np.broadcast_to(tr.positions[f0], (len(ok), 3)),
+                             np.broadcast_to(tr.orientations[f0], (len(ok), 4)))
+        pos_err.extend(np.linalg.norm(pp - tr.positions[ok], axis=1).tolist())
+        rot_err.extend(se3.quat_angle(pq, tr.orientations[ok]).tolist())
     if not pos_err:
         return float("nan"), float("nan"), float("nan")
     return float(np.median(pos_err)), float(np.max(pos_err)), float(np.median(rot_err))

@@ -2,8 +2,9 @@
 
 For K synchronized part tracks, every unordered pair (A, B) gets the relative track of B in A's frame
 and all three joint models; the edge cost is −log p ≈ BIC/2 of the selected model. The minimum
-spanning tree (networkx) over those costs is the kinematic graph, rooted at ``background`` when such a
-part exists, else at the first part. Axes and origins are reported in the frame of the input tracks,
+spanning tree (networkx) over those costs is the kinematic graph, rooted at ``world`` or ``background`` when such a
+part exists (``world`` is the vision pipeline's and ground truth's name for the static scene),
+else at the first part. Axes and origins are reported in the frame of the input tracks,
 using the parent's pose at the first frame where both parts are seen.
 """
 
@@ -18,6 +19,10 @@ from kinograph.errors import InputError
 from kinograph.kinematics import se3
 from kinograph.kinematics.models import FitConfig, FitResult, Selection, fit_all, fit_model
 from kinograph.types import Joint, KinematicGraph, PoseTrack
+
+
+# names of the static scene part, the root of every graph when present
+STATIC_NAMES = ("world", "background")
 
 
 def _check_lengths(tracks: dict[str, PoseTrack]) -> None:
@@ -73,7 +78,7 @@ def spanning_tree(
     for (a, b), (_, cost, _) in edges.items():
         G.add_edge(a, b, weight=float(cost))
     T = nx.minimum_spanning_tree(G, weight="weight")
-    root = "background" if "background" in parts else parts[0]
+    root = next((p for p in STATIC_NAMES if p in parts), parts[0])
     joints: list[Joint] = []
     for comp in sorted(nx.connected_components(T), key=lambda c: root not in c):
         r = root if root in comp else min(comp, key=parts.index)

@@ -1,0 +1,166 @@
+"""CLI commands of the end-to-end pipeline: ``learn`` and ``demo``."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from kinograph.cli import app, console as make_console
+
+LANGUAGE_HELP = "How the caption's verbs become joint types: none (vision only), dictionary, hard or soft."
+
+
+def _progress(console):
+    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                    console=console, transient=True)
+
+
+def _vec(v) -> str:
+    return "[" + ", ".join(f"{x:+.3f}" for x in v) + "]"
+
+
+def _range(j) -> str:
+    if j.type == "revolute":
+        return f"{np.degrees(j.range[0]):.0f}°…{np.degrees(j.range[1]):.0f}°"
+    if j.type == "prismatic":
+        return f"{100 * j.range[0]:.1f}…{100 * j.range[1]:.1f} cm"
+    return "—"
+
+
+def _pick_caption(demo, caption: Optional[str], captions_file: Optional[Path]) -> Optional[str]:
+    from kinograph.errors import InputError
+
+    if caption is not None and captions_file is not None:
+        raise InputError("give --caption or --captions-file, not both")
+    if caption is not None:
+        if not caption.strip():
+            raise InputError("--caption: the caption is empty")
+        return caption
+    if captions_file is not None:
+        try:
+            lines = [ln.strip() for ln in captions_file.read_text(encoding="utf-8").splitlines() if ln.strip()]
+        except (OSError, UnicodeDecodeError) as e:
+            raise InputError(f"{captions_file}: cannot read ({e.__class__.__name__})") from None
+        if not lines:
+            raise InputError(f"{captions_file}: no caption in the file")
+        return lines[0]
+    return demo.captions[0] if demo.captions else None
+
+
+def run_learn(demo_path: Path, caption, captions_file, language: str, backend: str, out: Path, force: bool,
+              console, quiet: bool = False):
+    """Learn one demo and write graph.json, model.urdf and overlay.png atomically into ``out``."""
+    from kinograph.export import write_graph_json, write_urdf
+    from kinograph.export.overlay import overlay_png
+    from kinograph.export.replay import replay_error
+    from kinograph.io.atomic import output_dir, write_bytes
+    from kinograph.io.demo import Demo
+    from kinograph.pipeline import LearnOptions, learn
+
+    demo = Demo.open(demo_path)
+    text = _pick_caption(demo, caption, captions_file)
+    opts = LearnOptions(language=language, backend=backend)
+    t0 = time.perf_counter()
+    with _progress(console) as prog:
+        task = prog.add_task("vision: tracking features", total=demo.n_frames)
+        result = learn(demo, text, opts, progress=lambda done, total: prog.update(task, completed=done, total=total))
+    elapsed = time.perf_counter() - t0
+    graph = result.graph
+    with output_dir(out, force=force) as tmp:
+        extra = {
+            "demo": str(demo_path),
+            "caption": text,
+            "language": language if text else "none",
+            "backend": backend,
+            "n_parts": result.perception.n_parts,
+            "assignment": dict(result.fusion.assignment),
+            "mentions": [m.to_dict() for m in result.mentions],
+            "seconds": elapsed,
+        }
+        write_urdf(tmp / "model.urdf", graph, name=demo_path.resolve().name)
+        med, mx, rot = replay_error(tmp / "model.urdf", graph, result.perception.tracks())
+        extra["urdf_replay_error"] = {"position_median_m": med, "position_max_m": mx, "rotation_median_rad": rot}
+        write_graph_json(tmp / "graph.json", graph, extra)
+        write_bytes(tmp / "overlay.png", overlay_png(demo, result.perception, graph))
+    if not quiet:
+        t = Table(title=f"kinograph learn — {demo_path} ({result.perception.n_parts} moving part(s), {elapsed:.1f} s)")
+        for c in ("parent", "child", "type", "axis", "origin", "range", "decided by"):
+            t.add_column(c)
+        for j in graph.joints:
+            t.add_row(j.parent, j.child, f"[bold]{j.type}[/bold]", _vec(j.axis) if j.type != "rigid" else "—",
+                      _vec(j.origin), _range(j), j.evidence)
+        console.print(t)
+        if text:
+            console.print(f"caption ({language}): {text}")
+        console.print(f"URDF replay error: median {1000 * med:.1f} mm, max {1000 * mx:.1f} mm")
+        console.print(f"wrote {out}/graph.json, {out}/model.urdf, {out}/overlay.png")
+    return demo, result
+
+
+@app.command()
+def learn(
+    demo: Path = typer.Argument(..., help="Demonstration directory (rgb/, depth/, camera.json, optional captions.txt)."),
+    caption: Optional[str] = typer.Option(None, "--caption", help="Narration of the motion (default: first line of DEMO/captions.txt)."),
+    captions_file: Optional[Path] = typer.Option(None, "--captions-file", help="Read the narration from the first line of this file."),
+    language: str = typer.Option("hard", "--language", help=LANGUAGE_HELP),
+    backend: str = typer.Option("glove", "--backend", help="Word embeddings for hard/soft: glove or minilm (extra)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Output directory (default: ./learned-<demo name>)."),
+    force: bool = typer.Option(False, "--force", help="Replace a non-empty output directory."),
+) -> None:
+    """Learn the kinematic model of the object in DEMO: vision → model fitting → language → fusion.
+
+    Writes graph.json (camera frame of the first image, OpenCV axes, metres), model.urdf and overlay.png.
+    """
+    out = out or Path(f"learned-{demo.resolve().name}")
+    run_learn(demo, caption, captions_file, language, backend, out, force, make_console())
+
+
+@app.command()
+def demo(
+    object: str = typer.Option("microwave", "--object", help="Built-in object to render (see `kinograph simulate --help`)."),
+    out: Path = typer.Option(Path("kinograph-demo"), "--out", help="Where the demo and the learned model go."),
+    seed: int = typer.Option(0, help="Seed of the rendered scene."),
+    width: int = typer.Option(640, help="Image width."),
+    height: int = typer.Option(480, help="Image height."),
+    frames: Optional[int] = typer.Option(None, help="Number of frames (default: the object's natural motion)."),
+    language: str = typer.Option("hard", "--language", help=LANGUAGE_HELP),
+    force: bool = typer.Option(True, "--force/--no-force", help="Replace an earlier demo in --out."),
+) -> None:
+    """The built-in default: render a narrated demonstration, learn it, show it beside the ground truth."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from kinograph.errors import InputError
+    from kinograph.eval.compare import compare
+    from kinograph.sim import simulate
+
+    console = make_console()
+    if out.exists() and any(out.iterdir()) and not force:
+        raise InputError(f"{out}: directory is not empty (use --force to replace it)")
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    with console.status(f"rendering a narrated {object} demonstration ({width}×{height})…"):
+        sim = simulate(object, out / "demo", seed=seed, frames=frames, width=width, height=height, force=True)
+    console.print(f"rendered {sim.n_frames} frames of a {object} in {time.perf_counter() - t0:.1f} s → {out / 'demo'}")
+    d, result = run_learn(out / "demo", None, None, language, "glove", out / "learned", True, console)
+    gt = d.groundtruth
+    t = Table(title="learned vs ground truth")
+    for c in ("true joint", "true type", "learned joint", "learned type", "axis error"):
+        t.add_column(c)
+    for c in compare(result.graph, result.perception, gt):
+        ok = c.learned_type == c.truth_type
+        t.add_row(
+            f"{c.truth_parent} → {c.truth_child}", c.truth_type,
+            f"{c.learned_parent} → {c.learned_child}" if c.learned_child else "(not found)",
+            f"[{'green' if ok else 'red'}]{c.learned_type or '—'}[/]",
+            "—" if c.axis_error_deg is None else f"{c.axis_error_deg:.1f}°",
+        )
+    console.print(t)
+    console.print(f"total {time.perf_counter() - t0:.1f} s. Outputs: {out / 'demo'} (the RGB-D demo), "
+                  f"{out / 'learned'} (graph.json, model.urdf, overlay.png)")

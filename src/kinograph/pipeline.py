@@ -1,0 +1,69 @@
+"""The whole of ``kinograph learn``, top down.
+
+    demo ─► vision (D_v: part pose tracks) ─► kinematics (every model for every pair)
+         ─► language (D_l: mentions)       ─► fusion (nouns ↔ parts, BIC + lingual term, MST) ─► graph
+
+Everything is in ``camera0``: the camera frame of the first image, OpenCV axes, metres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+from kinograph.errors import KinographError
+from kinograph.fusion import FusionConfig, FusionResult, fuse
+from kinograph.io.demo import Demo
+from kinograph.kinematics import Selection, fit_pairs
+from kinograph.language import Mention, ground_caption, make_grounder
+from kinograph.types import KinematicGraph
+from kinograph.vision import Perception, VisionConfig, perceive
+
+LANGUAGE_MODES = ("none", "dictionary", "hard", "soft")
+
+
+@dataclass(frozen=True)
+class LearnOptions:
+    """language: which grounder turns verbs into joint types (``none`` = vision only);
+    backend: word embeddings for ``hard`` / ``soft`` (``glove`` or ``minilm``)."""
+
+    language: str = "hard"
+    backend: str = "glove"
+    vision: VisionConfig = field(default_factory=VisionConfig)
+    fusion: FusionConfig = field(default_factory=FusionConfig)
+
+
+@dataclass(frozen=True)
+class LearnResult:
+    graph: KinematicGraph
+    perception: Perception
+    fusion: FusionResult
+    mentions: list[Mention]
+    caption: str | None
+    selections: dict[tuple[str, str], Selection]
+
+
+def learn(
+    demo: Demo,
+    caption: str | None = None,
+    options: LearnOptions = LearnOptions(),
+    progress: Callable[[int, int], None] | None = None,
+    perception: Perception | None = None,
+) -> LearnResult:
+    """Learn the kinematic graph of the object moved in ``demo`` (narrated by ``caption``)."""
+    perception = perception or perceive(demo, options.vision, progress)             # D_v
+    if perception.n_parts == 0:
+        raise KinographError(f"{demo.path}: no moving part found (nothing in the video moves rigidly)")
+    tracks = perception.tracks()                                                      # world + parts
+    selections = fit_pairs(tracks, options.fusion.fit)                                # θ̂, BIC per model
+    mentions = _mentions(caption, options)                                            # D_l
+    fused = fuse(tracks, mentions, selections=selections, config=options.fusion, frame="camera0")
+    return LearnResult(fused.graph, perception, fused, mentions, caption, selections)
+
+
+def _mentions(caption: str | None, options: LearnOptions) -> list[Mention]:
+    if options.language not in LANGUAGE_MODES:
+        raise KinographError(f"--language: expected one of {', '.join(LANGUAGE_MODES)}, got {options.language!r}")
+    if not caption or options.language == "none":
+        return []
+    return ground_caption(caption, make_grounder(options.language, options.backend))
