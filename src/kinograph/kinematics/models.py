@@ -47,7 +47,7 @@ class FitConfig:
     sigma_rot_floor: float = 0.01
     n_hypotheses: int = 100
     score_subsample: int = 200
-    refine_subsample: int = 200
+    refine_subsample: int = 160
     refine_iterations: int = 50
     refine_rounds: int = 3
     outlier_extent: float = 1.0  # metres: the outlier model is uniform over a cube of this side
@@ -286,11 +286,12 @@ class _Model:
     def sq_residuals(self, prm, P, Q, sp, sr):
         """(q, |Δp|²/σp², |Δr|²/σr²) of observations against their projections onto the model."""
         q, Ph, Qh = self.project(prm, P, Q, sp, sr)
-        d2p = np.sum((P - Ph) ** 2, axis=-1) / (sp * sp)
+        D = P - Ph
+        d2p = se3.dot(D, D) / (sp * sp)
         if Q is None:
             return q, d2p, np.zeros_like(d2p)
-        dr = se3.quat_log(se3.quat_multiply(se3.quat_conjugate(Qh), Q))
-        return q, d2p, np.sum(dr * dr, axis=-1) / (sr * sr)
+        ang = se3.angle_between_quats(Qh, Q)
+        return q, d2p, ang * ang / (sr * sr)
 
     def score(self, prm, P, Q, inlier, sp, sr, has_rot, residuals=None, span=None):
         """(q, d2p, d2r, log-inlier-density, span) for every observation, with the joint range applied:
@@ -482,31 +483,47 @@ class Revolute(_Model):
         h = np.sum((pref - c) * a, -1)
         return c + h[..., None] * a, a, u, y, r
 
-    def project(self, prm, P, Q, sp, sr):
+    def _angles(self, prm, P, Q, sp, sr):
+        """Inverse kinematics: (q, frame, dq = Q·o⁻¹) — the weighted circular mean of the angle seen in
+        the position and (full pose) in the orientation's twist about the axis."""
         c0, a, u, y, r = self._frame(prm)
         c0e, ae, ue, ye = (x[..., None, :] for x in (c0, a, u, y))
         v = P - c0e
-        cp = np.sum(v * ue, -1)
-        spn = np.sum(v * ye, -1)
+        cp = se3.dot(v, ue)
+        spn = se3.dot(v, ye)
+        dq = None
         if Q is not None:
             wp = (r[..., None] / sp) ** 2
             dq = se3.quat_multiply(Q, se3.quat_conjugate(prm["o"][..., None, :]))
-            tw = 2.0 * np.arctan2(np.sum(dq[..., :3] * ae, -1), dq[..., 3])
+            tw = 2.0 * np.arctan2(se3.dot(dq[..., :3], ae), dq[..., 3])
             wr = 1.0 / (sr * sr)
             rho = np.sqrt(cp * cp + spn * spn)
-            # weighted circular mean of the angle seen in the position and in the orientation
-            s = wp * spn / np.where(rho > 1e-12, rho, 1.0) + wr * np.sin(tw)
-            cc = wp * cp / np.where(rho > 1e-12, rho, 1.0) + wr * np.cos(tw)
-            q = np.arctan2(s, cc)
+            inv = 1.0 / np.where(rho > 1e-12, rho, 1.0)
+            q = np.arctan2(wp * spn * inv + wr * np.sin(tw), wp * cp * inv + wr * np.cos(tw))
         else:
             q = np.arctan2(spn, cp)
-        re = r[..., None, None]
+        return q, (c0e, ae, ue, ye, r[..., None, None]), dq
+
+    def project(self, prm, P, Q, sp, sr):
+        q, (c0e, ae, ue, ye, re), _ = self._angles(prm, P, Q, sp, sr)
         Ph = c0e + re * (np.cos(q)[..., None] * ue + np.sin(q)[..., None] * ye)
         Qh = None
         if Q is not None:
             rot = se3.axis_angle_quat(np.broadcast_to(ae, q.shape + (3,)), q)
             Qh = se3.quat_multiply(rot, np.broadcast_to(prm["o"][..., None, :], rot.shape))
         return q, Ph, Qh
+
+    def sq_residuals(self, prm, P, Q, sp, sr):
+        # as the generic one, without forming Q̂: ⟨R(q)·o, Q⟩ = ⟨R(q), Q·o⁻¹⟩
+        q, (c0e, ae, ue, ye, re), dq = self._angles(prm, P, Q, sp, sr)
+        cq, sq = np.cos(q), np.sin(q)
+        D = P - (c0e + re * (cq[..., None] * ue + sq[..., None] * ye))
+        d2p = se3.dot(D, D) / (sp * sp)
+        if Q is None:
+            return q, d2p, np.zeros_like(d2p)
+        d = np.minimum(np.abs(np.sin(0.5 * q) * se3.dot(dq[..., :3], ae) + np.cos(0.5 * q) * dq[..., 3]), 1.0)
+        ang = 2.0 * np.arctan2(np.sqrt(np.maximum(0.0, 1.0 - d * d)), d)
+        return q, d2p, ang * ang / (sr * sr)
 
     def speed(self, prm, sp, sr, has_rot):
         r = float(self._frame(prm)[4])

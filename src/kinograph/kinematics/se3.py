@@ -63,6 +63,20 @@ def quat_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return 2.0 * np.arccos(np.clip(d, -1.0, 1.0))
 
 
+def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Dot product over the last axis, broadcasting (3- or 4-vectors); faster than np.sum(a*b, -1)."""
+    out = a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+    if a.shape[-1] == 4:
+        out = out + a[..., 3] * b[..., 3]
+    return out
+
+
+def angle_between_quats(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Rotation angle (radians, [0, pi]) of a⁻¹b for unit quaternions, from their 4-dot alone."""
+    d = np.minimum(np.abs(dot(a, b)), 1.0)
+    return 2.0 * np.arctan2(np.sqrt(np.maximum(0.0, 1.0 - d * d)), d)
+
+
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross product over the last axis (…,3), broadcasting; faster than np.cross on small arrays."""
     a = np.asarray(a, dtype=float)
