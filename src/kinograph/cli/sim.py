@@ -2,4 +2,144 @@
 
 from __future__ import annotations
 
-from kinograph.cli import app, bench_app  # noqa: F401
+import dataclasses
+import os
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from kinograph.cli import app, bench_app
+from kinograph.errors import InputError
+
+
+def _parse_knobs(items: list[str] | None) -> dict:
+    from kinograph.sim.scene import Knobs
+
+    types = {f.name: f.type for f in dataclasses.fields(Knobs)}
+    out: dict = {}
+    for it in items or []:
+        if "=" not in it:
+            raise InputError(f"--knob {it!r}: expected NAME=VALUE (knobs: {', '.join(types)})")
+        k, v = (x.strip() for x in it.split("=", 1))
+        if k not in types:
+            raise InputError(f"--knob {k!r}: unknown knob; known: {', '.join(types)}")
+        t = str(types[k])
+        try:
+            if "bool" in t:
+                if v.lower() not in ("1", "0", "true", "false", "yes", "no", "on", "off"):
+                    raise ValueError(v)
+                out[k] = v.lower() in ("1", "true", "yes", "on")
+            elif "None" in t and v.lower() in ("none", "random", ""):
+                out[k] = None
+            elif "int" in t:
+                out[k] = int(v)
+            else:
+                out[k] = float(v)
+        except ValueError:
+            raise InputError(f"--knob {k}={v!r}: not a valid {t}") from None
+    return out
+
+
+@app.command()
+def simulate(
+    object: str = typer.Argument(..., help="Built-in object name (door, chair, refrigerator, microwave, drawer, "
+                                          "monitor, bicycle, office_chair) or a path to an MJCF .xml / URDF .urdf file."),
+    out: Path = typer.Option(..., "--out", "-o", help="Output demo directory (refused if non-empty unless --force)."),
+    seed: int = typer.Option(0, "--seed", help="Seed for every random choice (shape, colours, view, light, motion, noise)."),
+    frames: Optional[int] = typer.Option(None, "--frames", help="Number of frames (default: the motion's natural length)."),
+    width: int = typer.Option(640, "--width", help="Image width in pixels."),
+    height: int = typer.Option(480, "--height", help="Image height in pixels."),
+    fps: float = typer.Option(30.0, "--fps", help="Frames per second."),
+    force: bool = typer.Option(False, "--force", help="Replace a non-empty --out directory."),
+    preview: Optional[Path] = typer.Option(None, "--preview", help="Also write a contact-sheet PNG to this path."),
+    knob: Optional[list[str]] = typer.Option(None, "--knob", help="Realism knob NAME=VALUE, repeatable (e.g. "
+                                                                  "--knob depth_noise=0 --knob hand=false); see docs/sim.md."),
+) -> None:
+    """Render a narrated RGB-D demonstration of an articulated object into a demo directory."""
+    from kinograph.sim import simulate as _simulate
+
+    res = _simulate(object, out, seed=seed, frames=frames, width=width, height=height, fps=fps, force=force,
+                    preview=preview, **_parse_knobs(knob))
+    typer.echo(f"{res.path}: {res.n_frames} frames, {res.n_parts} part(s), {res.total_s:.1f} s")
+    typer.echo(f"  caption: {res.captions[0]}")
+    if preview is not None:
+        typer.echo(f"  preview: {preview}")
+
+
+@app.command()
+def dataset(
+    out: Path = typer.Option(..., "--out", "-o", help="Output directory: one demo per sub-directory plus index.json."),
+    preset: str = typer.Option("paper", "--preset", help="'paper' (Table I: 28 demos) or 'mini' (one per object)."),
+    seed: int = typer.Option(0, "--seed", help="Dataset seed; each demo's seed derives from it."),
+    workers: int = typer.Option(2, "--workers", help="Parallel render processes."),
+    frames: Optional[int] = typer.Option(None, "--frames", help="Frames per demo (default: natural length)."),
+    width: int = typer.Option(640, "--width", help="Image width in pixels."),
+    height: int = typer.Option(480, "--height", help="Image height in pixels."),
+    force: bool = typer.Option(False, "--force", help="Replace a non-empty --out directory."),
+) -> None:
+    """Render a benchmark set of demonstrations (the paper's 28 videos with --preset paper)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from kinograph.sim.dataset import build_dataset, jobs_for
+
+    n = len(jobs_for(preset, seed))
+    if out.is_dir() and any(out.iterdir()) and not force:  # fail before drawing the progress bar
+        raise InputError(f"{out}: directory is not empty (use --force to replace it)")
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()) as bar:
+        task = bar.add_task("rendering", total=n)
+
+        def tick(row: dict) -> None:
+            bar.update(task, advance=1, description=f"rendered {row['name']}")
+
+        idx = build_dataset(preset, out, seed=seed, workers=workers, force=force, frames=frames, width=width,
+                            height=height, progress=tick)
+    typer.echo(f"{out}: {idx['n_demos']} demos in {idx['seconds']:.1f} s")
+
+
+@bench_app.command("render")
+def bench_render(
+    objects: str = typer.Option("all", "--objects", help="Comma-separated built-ins or model paths, or 'all'."),
+    width: int = typer.Option(640, "--width", help="Image width in pixels."),
+    height: int = typer.Option(480, "--height", help="Image height in pixels."),
+    frames: int = typer.Option(30, "--frames", help="Frames rendered per object."),
+    paper: bool = typer.Option(False, "--paper/--no-paper", help="Also time the whole '--preset paper' dataset run."),
+    workers: int = typer.Option(2, "--workers", help="Worker processes for the --paper run."),
+) -> None:
+    """Median rendering time per frame for each object, and optionally the paper preset's wall time."""
+    import numpy as np
+    from rich.console import Console
+    from rich.table import Table
+
+    from kinograph.sim import builtin_names
+    from kinograph.sim.bench import bench_preset, bench_render as _bench
+
+    names = builtin_names() if objects == "all" else [o.strip() for o in objects.split(",") if o.strip()]
+    rows = _bench(names, width, height, frames)
+    t = Table(title=f"kinograph bench render — {width}x{height}, {frames} frames per object (target: frame ≤ 40 ms)")
+    for c in ("object", "frames", "render ms (median)", "frame ms (median)", "frame CPU ms (median)", "setup s"):
+        t.add_column(c, justify="right" if c != "object" else "left")
+    for r in rows:
+        t.add_row(r["object"], str(r["frames"]), f"{r['render_ms']:.1f}", f"{r['frame_ms']:.1f}", f"{r['cpu_ms']:.1f}",
+                  f"{r['setup_s']:.2f}")
+    allr = np.concatenate([r["render_all"] for r in rows])
+    allf = np.concatenate([r["frame_all"] for r in rows])
+    allc = np.concatenate([r["cpu_all"] for r in rows])
+    t.add_row("all", str(len(allf)), f"{1000 * np.median(allr):.1f}", f"{1000 * np.median(allf):.1f}",
+              f"{1000 * np.median(allc):.1f}", "")
+    con = Console()
+    con.print(t)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    con.print("render = MuJoCo render pass + read-back (wall); frame = kinematics + render + tag mask + sensor noise + "
+              f"PNG write (wall); CPU = process CPU time, all threads. Load average during the run: {load:.1f} "
+              f"on {os.cpu_count()} cores.")
+    if paper:
+        p = bench_preset("paper", workers=workers, width=width, height=height)
+        t2 = Table(title="kinograph dataset --preset paper (target: ≤ 10 min)")
+        for c in ("demos", "frames", "workers", "wall s", "CPU s", "frame ms (median of demos)"):
+            t2.add_column(c, justify="right")
+        t2.add_row(str(p["n_demos"]), str(p["n_frames"]), str(p["workers"]), f"{p['seconds']:.1f}", f"{p['cpu_seconds']:.1f}",
+                   f"{p['frame_ms_median']:.1f}")
+        con.print(t2)
+        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+        con.print(f"Load average at the end: {load:.1f} on {os.cpu_count()} cores (other jobs share them).")

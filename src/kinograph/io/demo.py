@@ -1,0 +1,603 @@
+"""The demonstration directory: the input format of the whole tool (reader and writer).
+
+Layout (see ``docs/demo-format.md`` for the full specification)::
+
+    demo/
+      camera.json        fx, fy, cx, cy [px], width, height [px], depth_scale [m per unit], fps
+      rgb/000000.png     8-bit RGB (colour PNG)
+      depth/000000.png   16-bit single channel, value * depth_scale = metres, 0 = no reading
+      mask/000000.png    optional, 8-bit single channel, non-zero = AprilTag pixel (to be ignored)
+      captions.txt       optional, one narration per line
+      groundtruth.json   optional, parts / joints / tags in the camera frame of the first image
+
+Frames are streamed from disk one at a time (:meth:`Demo.frames`); nothing holds the whole
+video in memory.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from kinograph.errors import InputError
+from kinograph.io.atomic import write_text
+from kinograph.types import Joint, KinematicGraph, PoseTrack
+
+FORMAT_VERSION = 1
+WORLD = "world"
+"""Name of the static scene (the implicit root part; identity pose in every frame)."""
+
+_FRAME_RE = re.compile(r"^(\d{6})\.png$")
+_CAMERA_KEYS = ("fx", "fy", "cx", "cy", "width", "height", "depth_scale", "fps")
+
+
+# --------------------------------------------------------------------------------------------
+# Camera
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A pinhole RGB-D camera (depth registered to colour), OpenCV axes: x right, y down, z forward.
+
+    fx, fy, cx, cy: intrinsics in pixels (pixel centres at integer coordinates, (0, 0) = centre
+    of the top-left pixel). width, height: image size in pixels. depth_scale: metres per unit of
+    the 16-bit depth PNG (0.001 = millimetres). fps: frames per second of the recording.
+    """
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+    depth_scale: float = 0.001
+    fps: float = 30.0
+
+    @property
+    def K(self) -> np.ndarray:
+        """The 3x3 intrinsic matrix."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    def backproject(self, u, v, z) -> np.ndarray:
+        """Pixel coordinates (u right, v down) and depth z [m] -> points (..., 3) [m], camera frame."""
+        u = np.asarray(u, dtype=float)
+        v = np.asarray(v, dtype=float)
+        z = np.asarray(z, dtype=float)
+        x = (u - self.cx) / self.fx * z
+        y = (v - self.cy) / self.fy * z
+        return np.stack(np.broadcast_arrays(x, y, z), axis=-1)
+
+    def project(self, points) -> np.ndarray:
+        """Points (..., 3) [m] in the camera frame -> pixel coordinates (..., 2) (u, v).
+
+        Points with z <= 0 give NaN.
+        """
+        p = np.asarray(points, dtype=float)
+        z = p[..., 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            zz = np.where(z > 0, z, np.nan)
+            u = self.fx * p[..., 0] / zz + self.cx
+            v = self.fy * p[..., 1] / zz + self.cy
+        return np.stack([u, v], axis=-1)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "fx": float(self.fx),
+            "fy": float(self.fy),
+            "cx": float(self.cx),
+            "cy": float(self.cy),
+            "width": int(self.width),
+            "height": int(self.height),
+            "depth_scale": float(self.depth_scale),
+            "fps": float(self.fps),
+        }
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str = "camera.json") -> "Camera":
+        """Validate and build; raises :class:`InputError` with ``where`` first."""
+        if not isinstance(d, dict):
+            raise InputError(f"{where}: expected a JSON object with keys {', '.join(_CAMERA_KEYS)}")
+        missing = [k for k in _CAMERA_KEYS if k not in d]
+        if missing:
+            raise InputError(f"{where}: missing key(s) {', '.join(missing)}")
+        vals: dict[str, Any] = {}
+        for k in _CAMERA_KEYS:
+            x = d[k]
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+                raise InputError(f"{where}: {k} must be a finite number, got {x!r}")
+            if k in ("width", "height"):
+                if int(x) != x or x <= 0:
+                    raise InputError(f"{where}: {k} must be a positive integer, got {x!r}")
+                vals[k] = int(x)
+            else:
+                if k != "cx" and k != "cy" and x <= 0:
+                    raise InputError(f"{where}: {k} must be positive, got {x!r}")
+                vals[k] = float(x)
+        return cls(**vals)
+
+
+# --------------------------------------------------------------------------------------------
+# Frames and ground truth
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One RGB-D frame.
+
+    rgb:      (H, W, 3) uint8, RGB order.
+    depth:    (H, W) float32 metres, 0 = no reading.
+    tag_mask: (H, W) bool, True on AprilTag pixels (ignore them for features), or None.
+    time:     seconds since the first frame (index / fps).
+    """
+
+    index: int
+    rgb: np.ndarray
+    depth: np.ndarray
+    tag_mask: np.ndarray | None = None
+    time: float = 0.0
+
+
+@dataclass(frozen=True)
+class Tag:
+    """An AprilTag (36h11) fiducial on a part.
+
+    size: edge length [m] of the tag's black square (the whole marker image produced by
+    ``cv2.aruco.generateImageMarker``, without any white quiet zone).
+    position, orientation: pose of the tag frame in the part frame (metres, quaternion x, y, z, w).
+    Tag frame = OpenCV ArUco convention: origin at the tag centre, x towards the marker's right
+    edge, y towards its top edge, z out of the printed face (towards a viewer).
+    """
+
+    id: int
+    size: float
+    part: str
+    position: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    orientation: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 0.0, 1.0]))
+
+    def corners_in_part(self) -> np.ndarray:
+        """(4, 3) corner points in the part frame, in ArUco detector order (TL, TR, BR, BL)."""
+        from kinograph.kinematics import se3
+
+        h = self.size / 2.0
+        local = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
+        return self.position + se3.rotate(np.broadcast_to(self.orientation, (4, 4)), local)
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    """Parsed ``groundtruth.json``: everything in the camera frame of the first image (``camera0``).
+
+    parts:  tagged part name -> PoseTrack (n frames) of the part's body frame in camera0.
+    joints: one :class:`Joint` per part (child) with its parent (another part or ``"world"``, the
+            static scene). axis/origin in camera0 at the first frame; q per frame (radians for
+            revolute, metres for prismatic); range = (min q, max q) over the demo.
+    graph:  the :class:`KinematicGraph` (parts = ["world"] + tagged parts if any joint hangs on
+            the static scene).
+    tags:   the AprilTags, one or more per part.
+    object: object name (built-in name or model file stem); info: any other metadata.
+    """
+
+    parts: dict[str, PoseTrack]
+    joints: list[Joint]
+    graph: KinematicGraph
+    tags: list[Tag]
+    object: str = ""
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_parts(self) -> int:
+        """N*: the number of tagged parts."""
+        return len({t.part for t in self.tags}) if self.tags else len(self.parts)
+
+    def part_pose(self, name: str, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """(position (3,), quaternion (4,)) of part ``name`` in frame ``i`` (``world`` = identity)."""
+        if name == WORLD:
+            return np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])
+        tr = self.parts[name]
+        return tr.positions[i].copy(), tr.orientations[i].copy()
+
+    def tag_pose(self, tag_id: int, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Pose of tag ``tag_id`` in camera0 at frame ``i``."""
+        from kinograph.kinematics import se3
+
+        tag = next((t for t in self.tags if t.id == tag_id), None)
+        if tag is None:
+            raise KeyError(tag_id)
+        p, q = self.part_pose(tag.part, i)
+        return se3.compose(p, q, tag.position, tag.orientation)
+
+
+def _num_array(x: Any, shape_tail: tuple[int, ...], where: str, what: str) -> np.ndarray:
+    try:
+        a = np.array(x, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"{where}: {what} must be numbers") from None
+    if a.size == 0:
+        a = a.reshape((0,) + shape_tail)
+    if a.ndim != len(shape_tail) + 1 or a.shape[1:] != shape_tail:
+        raise InputError(f"{where}: {what} has shape {a.shape}, expected (n, {', '.join(map(str, shape_tail))})")
+    return a
+
+
+def _vec(x: Any, n: int, where: str, what: str) -> np.ndarray:
+    try:
+        a = np.array(x, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise InputError(f"{where}: {what} must be {n} numbers") from None
+    if a.shape != (n,):
+        raise InputError(f"{where}: {what} must be {n} numbers, got {len(a)}")
+    return a
+
+
+def parse_groundtruth(d: Any, where: str = "groundtruth.json") -> GroundTruth:
+    """Validate and parse a ground-truth dictionary (see docs/demo-format.md)."""
+    if not isinstance(d, dict):
+        raise InputError(f"{where}: expected a JSON object")
+    fps = float(d.get("fps", 0) or 0)
+    parts: dict[str, PoseTrack] = {}
+    for k, p in enumerate(d.get("parts", [])):
+        if not isinstance(p, dict) or "name" not in p or "positions" not in p:
+            raise InputError(f"{where}: parts[{k}] needs name and positions")
+        pos = _num_array(p["positions"], (3,), where, f"parts[{k}].positions")
+        ori = p.get("orientations")
+        ori = None if ori is None else _num_array(ori, (4,), where, f"parts[{k}].orientations")
+        if ori is not None and len(ori) != len(pos):
+            raise InputError(f"{where}: parts[{k}] has {len(pos)} positions but {len(ori)} orientations")
+        ts = np.arange(len(pos)) / fps if fps > 0 else None
+        valid = p.get("valid")
+        parts[str(p["name"])] = PoseTrack(pos, ori, ts, None if valid is None else np.asarray(valid, bool),
+                                          str(p["name"]), "camera0")
+    joints: list[Joint] = []
+    for k, j in enumerate(d.get("joints", [])):
+        if not isinstance(j, dict):
+            raise InputError(f"{where}: joints[{k}] must be an object")
+        for key in ("parent", "child", "type"):
+            if key not in j:
+                raise InputError(f"{where}: joints[{k}] is missing {key}")
+        if j["type"] not in ("rigid", "prismatic", "revolute"):
+            raise InputError(f"{where}: joints[{k}].type must be rigid, prismatic or revolute, got {j['type']!r}")
+        for key in ("parent", "child"):
+            if j[key] != WORLD and j[key] not in parts:
+                raise InputError(f"{where}: joints[{k}].{key} {j[key]!r} is not a part")
+        rng = _vec(j.get("range", [0.0, 0.0]), 2, where, f"joints[{k}].range")
+        q = j.get("q", [])
+        q = np.array([np.nan if x is None else x for x in q], dtype=float)
+        extras = {x: j[x] for x in j if x not in ("parent", "child", "type", "axis", "origin", "range", "q")}
+        joints.append(
+            Joint(
+                parent=str(j["parent"]),
+                child=str(j["child"]),
+                type=str(j["type"]),
+                axis=_vec(j.get("axis", [0, 0, 0]), 3, where, f"joints[{k}].axis"),
+                origin=_vec(j.get("origin", [0, 0, 0]), 3, where, f"joints[{k}].origin"),
+                range=(float(rng[0]), float(rng[1])),
+                q=q,
+                evidence="groundtruth",
+                params=extras,
+            )
+        )
+    tags: list[Tag] = []
+    for k, t in enumerate(d.get("tags", [])):
+        if not isinstance(t, dict) or not {"id", "size", "part"} <= set(t):
+            raise InputError(f"{where}: tags[{k}] needs id, size and part")
+        if t["part"] != WORLD and t["part"] not in parts:
+            raise InputError(f"{where}: tags[{k}].part {t['part']!r} is not a part")
+        tags.append(
+            Tag(
+                id=int(t["id"]),
+                size=float(t["size"]),
+                part=str(t["part"]),
+                position=_vec(t.get("position", [0, 0, 0]), 3, where, f"tags[{k}].position"),
+                orientation=_vec(t.get("orientation", [0, 0, 0, 1]), 4, where, f"tags[{k}].orientation"),
+            )
+        )
+    names = list(parts)
+    if any(j.parent == WORLD or j.child == WORLD for j in joints):
+        names = [WORLD] + names
+    graph = KinematicGraph(names, joints, "camera0")
+    info = {k: v for k, v in d.items() if k not in ("parts", "joints", "tags")}
+    return GroundTruth(parts, joints, graph, tags, str(d.get("object", "")), info)
+
+
+def groundtruth_to_dict(gt: GroundTruth) -> dict[str, Any]:
+    """Inverse of :func:`parse_groundtruth` (JSON-ready)."""
+    d: dict[str, Any] = dict(gt.info)
+    d.setdefault("version", FORMAT_VERSION)
+    d["frame"] = "camera0"
+    d["object"] = gt.object
+    d["parts"] = [
+        {
+            "name": name,
+            "positions": np.round(tr.positions, 7).tolist(),
+            "orientations": None if tr.orientations is None else np.round(tr.orientations, 8).tolist(),
+        }
+        for name, tr in gt.parts.items()
+    ]
+    d["joints"] = []
+    for j in gt.joints:
+        jd = {
+            "parent": j.parent,
+            "child": j.child,
+            "type": j.type,
+            "axis": [float(x) for x in j.axis],
+            "origin": [float(x) for x in j.origin],
+            "range": [float(j.range[0]), float(j.range[1])],
+            "q": [None if not np.isfinite(x) else round(float(x), 8) for x in j.q],
+        }
+        jd.update(j.params)
+        d["joints"].append(jd)
+    d["tags"] = [
+        {
+            "id": t.id,
+            "size": t.size,
+            "part": t.part,
+            "position": [float(x) for x in t.position],
+            "orientation": [float(x) for x in t.orientation],
+        }
+        for t in gt.tags
+    ]
+    return d
+
+
+# --------------------------------------------------------------------------------------------
+# Reader
+# --------------------------------------------------------------------------------------------
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as e:
+        raise InputError(f"{path}:{e.lineno}: invalid JSON ({e.msg})") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"{path}: cannot read ({e})") from None
+
+
+def _frame_names(d: Path) -> list[str]:
+    if not d.is_dir():
+        return []
+    return sorted(f for f in os.listdir(d) if _FRAME_RE.match(f))
+
+
+class Demo:
+    """A demonstration directory, validated on :meth:`open`; frames are read lazily from disk.
+
+    Attributes: ``path``, ``camera`` (:class:`Camera`), ``n_frames``, ``captions`` (list of str,
+    empty without captions.txt), ``has_mask``, ``has_groundtruth``; property ``groundtruth``
+    (:class:`GroundTruth` or None, parsed on first access).
+    """
+
+    def __init__(self, path: Path, camera: Camera, names: list[str], captions: list[str],
+                 has_mask: bool, gt_raw: Any | None):
+        self.path = path
+        self.camera = camera
+        self._names = names
+        self.captions = captions
+        self.has_mask = has_mask
+        self._gt_raw = gt_raw
+        self._gt: GroundTruth | None = None
+
+    @classmethod
+    def open(cls, path: str | os.PathLike) -> "Demo":
+        p = Path(path)
+        if not p.is_dir():
+            raise InputError(f"{p}: not a demonstration directory (no such directory)")
+        cam_path = p / "camera.json"
+        if not cam_path.is_file():
+            raise InputError(f"{cam_path}: missing (a demo needs camera.json, rgb/ and depth/)")
+        camera = Camera.from_dict(_read_json(cam_path), str(cam_path))
+        rgb = _frame_names(p / "rgb")
+        depth = _frame_names(p / "depth")
+        if not rgb:
+            raise InputError(f"{p / 'rgb'}: no frames (expected rgb/000000.png ...)")
+        if len(rgb) != len(depth):
+            raise InputError(f"{p}: {len(rgb)} rgb frames but {len(depth)} depth frames")
+        if rgb != depth:
+            miss = sorted(set(rgb) ^ set(depth))[0]
+            raise InputError(f"{p}: rgb/ and depth/ frame names differ (e.g. {miss})")
+        expect = [f"{i:06d}.png" for i in range(len(rgb))]
+        if rgb != expect:
+            bad = next(a for a, b in zip(rgb, expect) if a != b)
+            raise InputError(f"{p / 'rgb'}: frames must be numbered 000000.png upwards without gaps (found {bad})")
+        mask = _frame_names(p / "mask")
+        has_mask = (p / "mask").is_dir()
+        if has_mask and mask != rgb:
+            raise InputError(f"{p / 'mask'}: {len(mask)} mask frames but {len(rgb)} rgb frames")
+        captions: list[str] = []
+        cap_path = p / "captions.txt"
+        if cap_path.exists():
+            try:
+                text = cap_path.read_text(encoding="utf-8")
+            except (OSError, UnicodeDecodeError) as e:
+                raise InputError(f"{cap_path}: cannot read ({e})") from None
+            captions = [ln.strip() for ln in text.splitlines() if ln.strip()]
+        gt_path = p / "groundtruth.json"
+        gt_raw = _read_json(gt_path) if gt_path.exists() else None
+        demo = cls(p, camera, rgb, captions, has_mask, gt_raw)
+        return demo
+
+    @property
+    def n_frames(self) -> int:
+        return len(self._names)
+
+    def __len__(self) -> int:
+        return self.n_frames
+
+    @property
+    def has_groundtruth(self) -> bool:
+        return self._gt_raw is not None
+
+    @property
+    def groundtruth(self) -> GroundTruth | None:
+        if self._gt_raw is None:
+            return None
+        if self._gt is None:
+            gt = parse_groundtruth(self._gt_raw, str(self.path / "groundtruth.json"))
+            for name, tr in gt.parts.items():
+                if len(tr) != self.n_frames:
+                    raise InputError(
+                        f"{self.path / 'groundtruth.json'}: part {name!r} has {len(tr)} poses for {self.n_frames} frames"
+                    )
+            self._gt = gt
+        return self._gt
+
+    def read_frame(self, i: int) -> Frame:
+        """Read frame ``i`` (0-based) from disk."""
+        import cv2
+
+        if not 0 <= i < self.n_frames:
+            raise IndexError(f"frame {i} out of range 0..{self.n_frames - 1}")
+        name = self._names[i]
+        cam = self.camera
+        rp = self.path / "rgb" / name
+        bgr = cv2.imread(str(rp), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise InputError(f"{rp}: unreadable PNG")
+        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        dp = self.path / "depth" / name
+        raw = cv2.imread(str(dp), cv2.IMREAD_UNCHANGED)
+        if raw is None:
+            raise InputError(f"{dp}: unreadable PNG")
+        if raw.ndim != 2 or raw.dtype != np.uint16:
+            raise InputError(f"{dp}: depth must be a 16-bit single-channel PNG (got {raw.dtype}, {raw.ndim}-D)")
+        for what, img, path in (("rgb", rgb, rp), ("depth", raw, dp)):
+            if img.shape[:2] != (cam.height, cam.width):
+                raise InputError(
+                    f"{path}: {what} is {img.shape[1]}x{img.shape[0]} but camera.json says {cam.width}x{cam.height}"
+                )
+        depth = raw.astype(np.float32) * np.float32(cam.depth_scale)
+        mask = None
+        if self.has_mask:
+            mp = self.path / "mask" / name
+            m = cv2.imread(str(mp), cv2.IMREAD_GRAYSCALE)
+            if m is None:
+                raise InputError(f"{mp}: unreadable PNG")
+            if m.shape != (cam.height, cam.width):
+                raise InputError(f"{mp}: mask is {m.shape[1]}x{m.shape[0]} but camera.json says {cam.width}x{cam.height}")
+            mask = m > 0
+        return Frame(i, rgb, depth, mask, i / cam.fps)
+
+    def frames(self, start: int = 0, stop: int | None = None, step: int = 1) -> Iterator[Frame]:
+        """Stream frames from disk one at a time."""
+        stop = self.n_frames if stop is None else min(stop, self.n_frames)
+        for i in range(start, stop, step):
+            yield self.read_frame(i)
+
+    def __repr__(self) -> str:
+        c = self.camera
+        return f"Demo({str(self.path)!r}, {self.n_frames} frames, {c.width}x{c.height}@{c.fps:g}fps)"
+
+
+# --------------------------------------------------------------------------------------------
+# Writer
+# --------------------------------------------------------------------------------------------
+
+
+class DemoWriter:
+    """Write a demonstration directory frame by frame.
+
+    Write into a temporary directory (e.g. from :func:`kinograph.io.atomic.output_dir`) so a crash
+    never leaves half a demo; frame PNGs are therefore written without a per-file fsync (the
+    directory becomes visible only when complete). ``png_compression`` is the zlib level (0-9).
+    """
+
+    def __init__(self, path: str | os.PathLike, camera: Camera, with_mask: bool = True,
+                 png_compression: int = 1, threads: int = 2):
+        self.path = Path(path)
+        self.camera = camera
+        self.with_mask = with_mask
+        self.n_frames = 0
+        self._pool = None
+        self._pending: list = []
+        if threads > 0:  # PNG encoding releases the GIL: overlap it with rendering the next frame
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="kinograph-png")
+        import cv2
+
+        self._png = [int(cv2.IMWRITE_PNG_COMPRESSION), int(png_compression),
+                     int(cv2.IMWRITE_PNG_STRATEGY), int(cv2.IMWRITE_PNG_STRATEGY_RLE)]
+        for sub in ("rgb", "depth") + (("mask",) if with_mask else ()):
+            (self.path / sub).mkdir(parents=True, exist_ok=True)
+        write_text(self.path / "camera.json", json.dumps(camera.to_dict(), indent=2) + "\n")
+
+    def _png_bytes(self, img: np.ndarray) -> bytes:
+        import cv2
+
+        ok, buf = cv2.imencode(".png", img, self._png)
+        if not ok:  # pragma: no cover - cv2 failure
+            raise RuntimeError("PNG encoding failed")
+        return buf.tobytes()
+
+    def add_frame(self, rgb: np.ndarray, depth: np.ndarray, tag_mask: np.ndarray | None = None) -> int:
+        """Append one frame. rgb (H, W, 3) uint8 RGB; depth (H, W) metres (float, 0/NaN = no
+        reading) or uint16 raw units; tag_mask (H, W) bool. Returns the frame index."""
+        import cv2
+
+        cam = self.camera
+        if rgb.shape != (cam.height, cam.width, 3) or rgb.dtype != np.uint8:
+            raise ValueError(f"rgb must be ({cam.height}, {cam.width}, 3) uint8, got {rgb.shape} {rgb.dtype}")
+        if depth.shape != (cam.height, cam.width):
+            raise ValueError(f"depth must be ({cam.height}, {cam.width}), got {depth.shape}")
+        if depth.dtype != np.uint16:
+            d = np.nan_to_num(np.asarray(depth, dtype=np.float64), nan=0.0, posinf=0.0, neginf=0.0)
+            d = np.rint(d / cam.depth_scale)
+            depth = np.clip(d, 0, 65535).astype(np.uint16)
+        name = f"{self.n_frames:06d}.png"
+        jobs = [(self.path / "rgb" / name, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)), (self.path / "depth" / name, depth)]
+        if self.with_mask:
+            m = np.zeros((cam.height, cam.width), np.uint8) if tag_mask is None else np.where(tag_mask, 255, 0).astype(np.uint8)
+            jobs.append((self.path / "mask" / name, m))
+        for path, img in jobs:
+            if self._pool is None:
+                path.write_bytes(self._png_bytes(img))
+            else:
+                self._pending.append(self._pool.submit(lambda p, im: p.write_bytes(self._png_bytes(im)), path, img))
+        if len(self._pending) > 12:  # bound memory: wait for the oldest frames
+            for f in self._pending[:-6]:
+                f.result()
+            self._pending = self._pending[-6:]
+        self.n_frames += 1
+        return self.n_frames - 1
+
+    def flush(self) -> None:
+        """Wait until every frame is on disk (re-raises a failed write)."""
+        pending, self._pending = self._pending, []
+        for f in pending:
+            f.result()
+
+    def close(self) -> None:
+        try:
+            self.flush()
+        finally:
+            if self._pool is not None:
+                self._pool.shutdown(wait=True)
+                self._pool = None
+
+    def __enter__(self) -> "DemoWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self) -> None:  # pragma: no cover - safety net
+        if getattr(self, "_pool", None) is not None:
+            self._pool.shutdown(wait=True)
+
+    def write_captions(self, captions: list[str]) -> None:
+        lines = [c.replace("\n", " ").strip() for c in captions]
+        write_text(self.path / "captions.txt", "".join(f"{c}\n" for c in lines if c))
+
+    def write_groundtruth(self, gt: GroundTruth | dict[str, Any]) -> None:
+        d = groundtruth_to_dict(gt) if isinstance(gt, GroundTruth) else gt
+        write_text(self.path / "groundtruth.json", json.dumps(d, indent=1) + "\n")

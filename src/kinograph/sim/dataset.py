@@ -1,0 +1,96 @@
+"""Dataset presets: the paper's 28 demonstrations (Table I counts), rendered in parallel."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from kinograph.errors import InputError
+from kinograph.io.atomic import output_dir, write_text
+
+PRESETS: dict[str, dict[str, int]] = {
+    # Table I: door 2, chair 3, refrigerator 4, microwave 2, drawer 2, monitor 6, bicycle 6, office chair 3
+    "paper": {"door": 2, "chair": 3, "refrigerator": 4, "microwave": 2, "drawer": 2, "monitor": 6, "bicycle": 6,
+              "office_chair": 3},
+    "mini": {"door": 1, "chair": 1, "refrigerator": 1, "microwave": 1, "drawer": 1, "monitor": 1, "bicycle": 1,
+             "office_chair": 1},
+}
+
+
+@dataclass(frozen=True)
+class Job:
+    name: str        # directory name, e.g. "monitor_03"
+    object: str
+    seed: int
+    frames: int | None
+    width: int
+    height: int
+    fps: float
+
+
+def jobs_for(preset: str, seed: int, frames: int | None = None, width: int = 640, height: int = 480,
+             fps: float = 30.0) -> list[Job]:
+    if preset not in PRESETS:
+        raise InputError(f"unknown preset {preset!r}; presets are {', '.join(sorted(PRESETS))}")
+    jobs = []
+    for oi, (obj, count) in enumerate(PRESETS[preset].items()):
+        for k in range(count):
+            s = int(np.random.SeedSequence([int(seed), oi, k]).generate_state(1)[0])
+            jobs.append(Job(f"{obj}_{k:02d}", obj, s, frames, width, height, fps))
+    return jobs
+
+
+def _run(job: Job, root: str) -> dict:
+    from kinograph.sim.core import simulate
+
+    res = simulate(job.object, Path(root) / job.name, seed=job.seed, frames=job.frames, width=job.width,
+                   height=job.height, fps=job.fps)
+    return {"name": job.name, "object": job.object, "seed": job.seed, "n_frames": res.n_frames, "n_parts": res.n_parts,
+            "caption": res.captions[0],
+            "_timing": {"render_ms_median": 1000 * float(np.median(res.render_s)),
+                        "frame_ms_median": 1000 * float(np.median(res.frame_s)), "seconds": res.total_s}}
+
+
+def build_dataset(preset: str, out: str | os.PathLike, seed: int = 0, workers: int = 1, force: bool = False,
+                  frames: int | None = None, width: int = 640, height: int = 480, fps: float = 30.0,
+                  progress: Callable[[dict], None] | None = None) -> dict:
+    """Render every demo of ``preset`` into ``out/<object>_<k>/`` plus ``out/index.json``.
+
+    Deterministic for a seed (each demo's seed derives from (seed, object, k)). The whole dataset
+    is written to a temporary directory and moved into place at the end.
+    """
+    jobs = jobs_for(preset, seed, frames, width, height, fps)
+    if workers < 1:
+        raise InputError(f"--workers must be at least 1, got {workers}")
+    t0 = time.perf_counter()
+    rows: list[dict] = []
+    with output_dir(out, force=force) as tmp:
+        if workers == 1:
+            for j in jobs:
+                r = _run(j, str(tmp))
+                rows.append(r)
+                if progress:
+                    progress(r)
+        else:
+            import multiprocessing as mp
+
+            with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
+                futs = [ex.submit(_run, j, str(tmp)) for j in jobs]
+                for fu in as_completed(futs):
+                    r = fu.result()
+                    rows.append(r)
+                    if progress:
+                        progress(r)
+        rows.sort(key=lambda r: r["name"])
+        timing = {r["name"]: r.pop("_timing") for r in rows}
+        index = {"preset": preset, "seed": int(seed), "n_demos": len(rows), "counts": PRESETS[preset],
+                 "frames": frames, "width": width, "height": height, "fps": fps, "demos": rows}
+        write_text(Path(tmp) / "index.json", json.dumps(index, indent=1) + "\n")  # deterministic: no timings
+    return {**index, "timing": timing, "seconds": time.perf_counter() - t0}

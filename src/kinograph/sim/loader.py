@@ -1,0 +1,174 @@
+"""Any MJCF or URDF file of an articulated object -> an ObjectModel to stage and animate.
+
+Every body carrying a hinge or slide joint becomes a tagged part (its first such joint is
+animated; further joints of the same body stay at their reference value). Its parent part is the
+nearest ancestor that is a part, else ``world`` (the static scene). Each joint moves, one after
+another, from its reference value (clipped into ``range``) to 90 % of the way to the farther
+limit and back; unlimited hinges turn 1.2 rad, unlimited slides travel 0.2 m. A tag goes on the
+part's largest face looking towards the camera (from -y, above), the hand grips the point of that
+face farthest from a hinge axis (or its centre for a slide).
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from kinograph.errors import InputError
+from kinograph.sim.motion import Action
+from kinograph.sim.scene import ObjectModel, TagSpec
+
+
+def _first_line(e: Exception) -> str:
+    lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
+    return "; ".join(lines[:2]) if lines else type(e).__name__
+
+
+def read_spec(path: Path):
+    """Parse an MJCF or URDF file into an MjSpec (URDF visuals kept)."""
+    import mujoco
+
+    if not path.is_file():
+        raise InputError(f"{path}: no such file")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"{path}: cannot read ({e})") from None
+    is_urdf = re.search(r"<robot\b", text) is not None
+    if not is_urdf and re.search(r"<mujoco\b", text) is None:
+        raise InputError(f"{path}: neither MJCF (<mujoco>) nor URDF (<robot>)")
+    try:
+        if is_urdf:
+            if "discardvisual" not in text:
+                text = re.sub(r"(<robot\b[^>]*>)", r'\1<mujoco><compiler discardvisual="false"/></mujoco>', text, count=1)
+            spec = mujoco.MjSpec.from_string(text)
+            spec.modelfiledir = str(path.parent.resolve()) + "/"
+        else:
+            spec = mujoco.MjSpec.from_file(str(path))
+    except Exception as e:
+        raise InputError(f"{path}: cannot parse the model ({_first_line(e)})") from None
+    return spec
+
+
+def load_model_file(path: str | Path, rng: np.random.Generator) -> ObjectModel:
+    import mujoco
+
+    path = Path(path)
+    spec = read_spec(path)
+    for i, b in enumerate(spec.bodies):
+        if not b.name:
+            b.name = f"body{i}"
+    for i, j in enumerate(spec.joints):
+        if not j.name:
+            j.name = f"joint{i}"
+    try:
+        m = spec.compile()
+    except Exception as e:
+        raise InputError(f"{path}: MuJoCo cannot compile the model ({_first_line(e)})") from None
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    movable = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+    part_joint: dict[int, int] = {}
+    for j in range(m.njnt):
+        if int(m.jnt_type[j]) in movable:
+            part_joint.setdefault(int(m.jnt_bodyid[j]), j)
+    if not part_joint:
+        raise InputError(f"{path}: no movable joint (needs at least one hinge/revolute or slide/prismatic joint)")
+    parts = [m.body(b).name for b in sorted(part_joint)]
+    parents: dict[str, str] = {}
+    for b in sorted(part_joint):
+        a = int(m.body_parentid[b])
+        while a > 0 and a not in part_joint:
+            a = int(m.body_parentid[a])
+        parents[m.body(b).name] = m.body(a).name if a > 0 else "world"
+
+    tags: list[TagSpec] = []
+    actions: list[Action] = []
+    initial: dict[str, float] = {}
+    joints: dict[str, str] = {}
+    cam_dir = np.array([0.0, -1.0, 0.6]) / np.linalg.norm([0.0, -1.0, 0.6])  # towards the camera
+    for b in sorted(part_joint):
+        j = part_joint[b]
+        bname, jname = m.body(b).name, m.joint(j).name
+        joints[bname] = jname
+        kind = "revolute" if int(m.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_HINGE) else "prismatic"
+        q0 = float(m.qpos0[m.jnt_qposadr[j]])
+        if m.jnt_limited[j]:
+            lo, hi = (float(x) for x in m.jnt_range[j])
+            q0 = min(max(q0, lo), hi)
+            far = hi if abs(hi - q0) >= abs(lo - q0) else lo
+            q1 = q0 + 0.9 * (far - q0)
+        else:
+            q1 = q0 + (1.2 if kind == "revolute" else 0.2)
+        if abs(q1 - q0) < 1e-6:
+            raise InputError(f"{path}: joint {jname!r} has an empty range")
+        initial[jname] = q0
+        # geometry of the body in its own frame: the AABB of its visible geoms
+        geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == b and m.geom_rgba[g, 3] > 0]
+        if not geoms:
+            raise InputError(f"{path}: body {bname!r} moves but has no visible geometry")
+        lo3, hi3 = np.full(3, np.inf), np.full(3, -np.inf)
+        for g in geoms:
+            R = np.zeros(9)
+            mujoco.mju_quat2Mat(R, m.geom_quat[g])
+            R = R.reshape(3, 3)
+            c, h = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
+            corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h + c
+            pts = corners @ R.T + m.geom_pos[g]
+            lo3, hi3 = np.minimum(lo3, pts.min(0)), np.maximum(hi3, pts.max(0))
+        centre, half = (lo3 + hi3) / 2, (hi3 - lo3) / 2
+        Rb = d.xmat[b].reshape(3, 3)
+        # face whose world normal points most towards the camera side
+        best, best_score = None, -np.inf
+        for ax in range(3):
+            area = float(np.prod([2 * half[k] for k in range(3) if k != ax]))
+            for sgn in (-1.0, 1.0):
+                n_body = np.zeros(3)
+                n_body[ax] = sgn
+                dot = float((Rb @ n_body) @ cam_dir)
+                score = (dot if dot > 0 else dot - 2.0) * np.sqrt(area)
+                if score > best_score:
+                    best, best_score = (ax, sgn), score
+        ax, sgn = best
+        n_body = np.zeros(3)
+        n_body[ax] = sgn
+        face_c = centre + n_body * half[ax]
+        others = [k for k in range(3) if k != ax]
+        dims = 2 * half[others]
+        size = float(np.clip(0.6 * dims.min(), 0.03, 0.15))
+        # tag orientation: z = face normal, y = the in-face body axis closest to world up
+        up_choices = []
+        for k in others:
+            for s in (-1.0, 1.0):
+                v = np.zeros(3)
+                v[k] = s
+                up_choices.append(((Rb @ v)[2], v))
+        y = max(up_choices, key=lambda t: t[0])[1]
+        x = np.cross(y, n_body)
+        tags.append(TagSpec(bname, face_c, np.stack([x, y, n_body], axis=1), size))
+        # grip: on that face, far from a hinge axis
+        grip = face_c + n_body * 0.03
+        if kind == "revolute":
+            axis_b = m.jnt_axis[j]
+            anchor_b = m.jnt_pos[j]
+            best_p, best_r = grip, -1.0
+            for k in others:
+                for s in (-1.0, 1.0):
+                    p = face_c.copy()
+                    p[k] += s * half[k] * 0.85
+                    r = np.linalg.norm(np.cross(p - anchor_b, axis_b))
+                    if r > best_r:
+                        best_p, best_r = p, r
+            grip = best_p + n_body * 0.03
+        site = f"kg_grip_{bname}"
+        spec.body(bname).add_site(name=site, pos=grip.tolist(), size=[0.01, 0.01, 0.01])
+        actions.append(Action({jname: (q0, q1)}, site, {jname: kind}))
+        actions.append(Action({jname: (q1, q0)}, site, {jname: kind}))
+    nouns = {p: p.replace("_", " ").replace("-", " ").strip() for p in parts}
+    return ObjectModel(
+        name=path.stem, spec=spec, parts=parts, joints=joints, parents=parents, tags=tags, actions=actions,
+        initial=initial, nouns=nouns, variant="", has_floor=False, retexture=True, source=str(path),
+        elevation_range=(15.0, 30.0),
+    )

@@ -1,0 +1,44 @@
+"""Dataset presets: Table I counts, determinism, parallel workers."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import json
+
+from kinograph.io.demo import Demo
+from kinograph.sim.dataset import PRESETS, build_dataset, jobs_for
+from kinograph.sim.objects import N_PARTS
+
+
+def test_paper_preset_matches_table_one():
+    jobs = jobs_for("paper", seed=0)
+    assert len(jobs) == 28
+    counts = {}
+    for j in jobs:
+        counts[j.object] = counts.get(j.object, 0) + 1
+    assert counts == {"door": 2, "chair": 3, "refrigerator": 4, "microwave": 2, "drawer": 2, "monitor": 6,
+                      "bicycle": 6, "office_chair": 3}
+    # Table I gives 11 single-part and 17 multi-part videos (the paper's text says 13 / 15; the
+    # table's per-object counts are what we reproduce)
+    assert sum(c for o, c in counts.items() if N_PARTS[o] == 1) == 11
+    assert [j.seed for j in jobs] == [j.seed for j in jobs_for("paper", seed=0)]
+    assert len({j.seed for j in jobs}) == 28
+    assert [j.seed for j in jobs] != [j.seed for j in jobs_for("paper", seed=1)]
+
+
+def test_mini_dataset_parallel_equals_serial(tmp_path):
+    kw = dict(seed=4, frames=3, width=64, height=48)
+    a = build_dataset("mini", tmp_path / "a", workers=2, **kw)
+    b = build_dataset("mini", tmp_path / "b", workers=1, **kw)
+    assert a["n_demos"] == b["n_demos"] == len(PRESETS["mini"])
+    ia = (tmp_path / "a" / "index.json").read_bytes()
+    assert ia == (tmp_path / "b" / "index.json").read_bytes()
+    for d in json.loads(ia)["demos"]:
+        demo = Demo.open(tmp_path / "a" / d["name"])
+        assert demo.n_frames == 3 and len(demo.captions) == 5
+        assert demo.groundtruth.n_parts == N_PARTS[d["object"]] == d["n_parts"]
+        for sub in ("rgb/000002.png", "depth/000001.png", "groundtruth.json"):
+            assert (tmp_path / "a" / d["name"] / sub).read_bytes() == (tmp_path / "b" / d["name"] / sub).read_bytes()
