@@ -1,5 +1,157 @@
-"""CLI commands of the vision stage (registered on the main app when imported)."""
+"""CLI commands of the vision stage: perceive, tags, bench vision (logic in kinograph.vision)."""
 
 from __future__ import annotations
 
-from kinograph.cli import app, bench_app  # noqa: F401
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from kinograph.cli import app, bench_app
+
+
+def _progress(label: str, enabled: bool = True):
+    """A rich progress bar on stderr; returns (context manager, callback(done, total))."""
+    import contextlib
+
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    if not enabled:
+        return contextlib.nullcontext(), None
+    prog = Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[rate]}"),
+                    TimeRemainingColumn(), console=Console(stderr=True), transient=True)
+    task = prog.add_task(label, total=None, rate="")
+    import time
+
+    t0 = [time.perf_counter()]
+
+    def cb(done: int, total: int) -> None:
+        dt = time.perf_counter() - t0[0]
+        prog.update(task, completed=done, total=total or None, rate=f"{done / dt:.0f} fps" if dt > 0 else "")
+
+    return prog, cb
+
+
+@app.command()
+def perceive(
+    demo: Path = typer.Argument(..., help="Demonstration directory (camera.json, rgb/, depth/, optional mask/)."),
+    json_out: bool = typer.Option(False, "--json", help="Print the result as JSON (with per-part pose tracks) on stdout."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Write clusters.png (contact sheet), trajectories.png, perception.json here."),
+    force: bool = typer.Option(False, "--force", help="Replace a non-empty --out directory."),
+    video: bool = typer.Option(False, "--video", help="With --out, also write overlay.mp4 (every frame, features coloured by cluster)."),
+    frames: Optional[int] = typer.Option(None, "--frames", min=2, help="Use only the first N frames."),
+    detector: str = typer.Option("shi-tomasi", "--detector", help="Corner detector: shi-tomasi, fast or orb."),
+    max_features: int = typer.Option(400, "--max-features", min=10, help="Maximum number of simultaneously tracked features."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the RANSAC / sampling random generator."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar on stderr."),
+) -> None:
+    """Find the rigidly moving parts of a demonstration and their 6-DOF pose tracks (the paper's D_v).
+
+    Features are tracked with KLT, lifted to 3-D with the depth image, grouped into rigid clusters;
+    the background and the hand/arm are not parts. Poses are in camera0 (the first image's camera
+    frame), relative to the background.
+    """
+    from kinograph.errors import InputError
+    from kinograph.io.atomic import output_dir, write_text
+    from kinograph.io.demo import Demo
+    from kinograph.vision import VisionConfig, perceive as run
+    from kinograph.vision.pipeline import perception_to_dict
+
+    if detector not in ("shi-tomasi", "fast", "orb"):
+        raise InputError(f"--detector: unknown detector {detector!r} (shi-tomasi, fast, orb)")
+    d = Demo.open(demo)
+    cfg = VisionConfig(detector=detector, max_features=max_features, seed=seed)
+    ctx, cb = _progress("perceive", progress)
+    with ctx:
+        p = run(d, cfg, progress=cb, stop=frames)
+    doc = perception_to_dict(p, with_tracks=True)
+    doc["demo"] = str(demo)
+    if out is not None:
+        from kinograph.vision.overlay import write_overlays
+
+        with output_dir(out, force) as tmp:
+            names = write_overlays(tmp, d, p, video=video)
+            write_text(tmp / "perception.json", json.dumps(doc, allow_nan=False) + "\n")
+        doc["outputs"] = [str(out / n) for n in names + ["perception.json"]]
+    if json_out:
+        typer.echo(json.dumps(doc, allow_nan=False))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    con = Console()
+    con.print(f"[bold]{demo}[/]: {p.n_frames} frames, {p.trajectories.n_tracks} trajectories, "
+              f"N_v = [bold]{p.n_parts}[/] part(s)")
+    t = Table("part", "trajectories", "frames seen", "max motion [m]", "max rotation [deg]", "rigid rms [mm]")
+    import math
+
+    for part in p.parts:
+        t.add_row(part.name, str(part.n_trajectories), f"{part.frames_seen}/{p.n_frames}", f"{part.motion:.3f}",
+                  f"{math.degrees(part.rotation):.1f}", f"{1000 * part.rms:.1f}")
+    con.print(t)
+    for r in p.rejected:
+        con.print(f"  not a part: cluster {r.cluster} ({r.n_trajectories} trajectories): {r.reason}")
+    tm = p.timings
+    total = sum(tm.values())
+    con.print("time: " + ", ".join(f"{k} {v:.2f}s" for k, v in tm.items()) + f" — {p.n_frames / max(total, 1e-9):.0f} fps")
+    if out is not None:
+        con.print(f"wrote {', '.join(doc['outputs'])}")
+
+
+@app.command()
+def tags(
+    demo: Path = typer.Argument(..., help="Demonstration directory."),
+    json_out: bool = typer.Option(False, "--json", help="Print tag tracks summary and the AprilTag graph G* as JSON."),
+    with_q: bool = typer.Option(False, "--with-q", help="Include per-frame joint values in the JSON graph."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar on stderr."),
+) -> None:
+    """The ground-truth path of the paper: detect AprilTags (36h11), estimate each tag's pose per
+    frame (corners + a plane fitted to the depth inside the tag), and select the kinematic
+    structure from the tag tracks: the AprilTag graph G*. The static scene is the part 'world'."""
+    from kinograph.io.demo import Demo
+    from kinograph.vision.tags import tag_graph
+
+    d = Demo.open(demo)
+    ctx, cb = _progress("tags", progress)
+    with ctx:
+        res = tag_graph(d, progress=cb)
+    doc = res.to_dict(with_q=with_q)
+    doc["demo"] = str(demo)
+    if json_out:
+        typer.echo(json.dumps(doc))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    con = Console()
+    con.print(f"[bold]{demo}[/]: {d.n_frames} frames, N* = [bold]{res.n_tags}[/] tag(s) seen: "
+              + ", ".join(f"tag{i} ({n} frames{', ' + res.tag_parts[i] if i in res.tag_parts else ''})" for i, n in res.detections.items()))
+    t = Table("parent", "child", "type", "axis", "range")
+    for j in res.graph.joints:
+        t.add_row(j.parent, j.child, j.type, "[" + ", ".join(f"{x:+.3f}" for x in j.axis) + "]",
+                  f"{j.range[0]:.3f} .. {j.range[1]:.3f}")
+    con.print(t)
+
+
+@bench_app.command("vision")
+def bench_vision(
+    frames: int = typer.Option(300, "--frames", min=10, help="Frames of the speed run (and of the short memory run)."),
+    long: int = typer.Option(3000, "--long", min=10, help="Frames of the long memory run (synthetic, streamed)."),
+    width: int = typer.Option(640, "--width", help="Image width of the speed / memory runs."),
+    height: int = typer.Option(480, "--height", help="Image height of the speed / memory runs."),
+    objects: str = typer.Option("door,drawer", "--objects", help="Comma-separated built-in objects for the S_v table ('' = skip)."),
+    seeds: int = typer.Option(2, "--seeds", min=1, help="Demonstrations per object for the S_v table."),
+    sv_frames: int = typer.Option(90, "--sv-frames", min=10, help="Frames per simulated demonstration of the S_v table."),
+    detectors: bool = typer.Option(False, "--detectors", help="Also compare shi-tomasi / fast / orb on the first object."),
+    workdir: Optional[Path] = typer.Option(None, "--workdir", help="Keep the rendered demos here (default: a temporary directory)."),
+) -> None:
+    """Vision benchmark: frames per second at 640×480 (where the time goes), peak memory for a short
+    vs a long video (flat = streaming works), and N_v vs N* with pose-track errors over the
+    built-in objects (the paper's S_v column)."""
+    from kinograph.vision.bench import run_bench
+
+    run_bench(frames=frames, long=long, width=width, height=height,
+              objects=[o for o in objects.split(",") if o], seeds=seeds, sv_frames=sv_frames,
+              detectors=detectors, workdir=workdir)

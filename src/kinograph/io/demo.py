@@ -591,8 +591,9 @@ class DemoWriter:
         self.close()
 
     def __del__(self) -> None:  # pragma: no cover - safety net
+        # may run in any thread (garbage collection): never join from here
         if getattr(self, "_pool", None) is not None:
-            self._pool.shutdown(wait=True)
+            self._pool.shutdown(wait=False)
 
     def write_captions(self, captions: list[str]) -> None:
         lines = [c.replace("\n", " ").strip() for c in captions]

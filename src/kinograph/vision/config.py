@@ -1,0 +1,98 @@
+"""Settings of the vision pipeline, with their units. One frozen dataclass so a run is reproducible."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class VisionConfig:
+    """Every knob of :func:`kinograph.vision.perceive`. Distances in metres, image sizes in pixels.
+
+    Features / tracking
+      detector:         ``"shi-tomasi"`` (default), ``"fast"`` or ``"orb"`` corner detector.
+      max_features:     cap on simultaneously tracked features (bounds time and memory).
+      min_distance:     minimum pixel spacing between features.
+      redetect_every:   re-detect in emptied regions every this many frames (also when the
+                        number of live features falls below ``redetect_fraction * max_features``).
+      redetect_fraction: see above.
+      grid:             (columns, rows) of the detection grid: each cell is refilled to its share.
+      klt_window:       KLT window side in pixels; klt_levels: pyramid levels above the base.
+      fb_max_error:     forward–backward round-trip error above which a track is cut, pixels.
+      quality_level:    a corner is kept if its response is at least this fraction of the strongest
+                        response in its grid cell (per-cell, so weak textures are not starved).
+    Lifting to 3-D
+      min_depth, max_depth: valid depth range, metres.
+      edge_threshold:   a feature is rejected when the valid depths in its 5×5 neighbourhood span
+                        more than ``edge_threshold + edge_relative * z`` metres (depth edges).
+      max_jump:         a trajectory is cut where its 3-D point moves more than this (m per
+                        frame, + depth noise) — a feature that slid across a depth edge.
+      tag_margin:       pixels of dilation around the tag mask inside which features are dropped.
+    Clustering
+      max_trajectories: number of trajectories sampled for the pairwise affinity (O(N²)).
+      max_keyframes:    frames (evenly spaced) on which the affinity is evaluated.
+      min_track_frames: trajectories with fewer 3-D samples are ignored.
+      min_common:       keyframes two trajectories must share for their affinity to count.
+      rigid_tolerance:  std of a pair's 3-D distance (m) below which the pair is called rigid;
+                        clusters merge while their mean (clipped) std stays below it.
+      min_cluster_size: clusters with fewer trajectories are noise.
+      static_tolerance: a trajectory whose 90th-percentile displacement relative to the dominant
+                        (background) motion stays below this + 3·σ(z) is static background.
+      motion_scale, min_weight: a rigid-looking pair counts as full evidence once its relative
+                        vector changed by motion_scale metres (it was seen moving); a pair that
+                        stayed still counts min_weight (see clustering.py).
+    Parts
+      min_motion:       a cluster whose pose moves less than this (m at its centroid, and
+                        ``min_rotation`` rad) relative to the background is merged into it.
+      max_residual:     clusters whose median per-frame rigid-fit RMS exceeds it (m) are non-rigid
+                        (the hand/arm) and rejected.
+      min_attached_ratio, hand_radius (m), hand_rotation (rad): hand/arm rejection rules, see
+                        docs/vision.md.
+      ransac_iterations, ransac_threshold (m): Kabsch-RANSAC per frame; a feature at depth z is an
+                        inlier within ransac_threshold + 3·√2·σ(z).
+      depth_sigma0, depth_sigma2: noise model of a lifted feature, σ(z) = σ0 + σ2·z² metres
+                        (after the 5×5 median); scales RANSAC and clustering tolerances.
+      max_pose_tracks:  a cluster's pose is estimated from at most this many of its
+                        trajectories (a seeded random subset, ∝ length).
+      min_inliers:      a frame's pose is valid only with at least this many inlier features.
+    seed: RANSAC and trajectory sampling randomness.
+    """
+
+    detector: str = "shi-tomasi"
+    max_features: int = 400
+    min_distance: int = 7
+    redetect_every: int = 5
+    redetect_fraction: float = 0.8
+    grid: tuple[int, int] = (16, 12)
+    klt_window: int = 15
+    klt_levels: int = 3
+    fb_max_error: float = 1.0
+    quality_level: float = 0.01
+    min_depth: float = 0.1
+    max_depth: float = 8.0
+    edge_threshold: float = 0.02
+    edge_relative: float = 0.03
+    tag_margin: int = 6
+    max_jump: float = 0.04
+    max_trajectories: int = 400
+    max_keyframes: int = 120
+    min_track_frames: int = 8
+    min_common: int = 5
+    rigid_tolerance: float = 0.012
+    min_cluster_size: int = 6
+    static_tolerance: float = 0.015
+    motion_scale: float = 0.05
+    min_weight: float = 0.1
+    min_motion: float = 0.02
+    min_rotation: float = 0.05
+    max_residual: float = 0.012
+    min_attached_ratio: float = 0.5
+    hand_radius: float = 0.15
+    hand_rotation: float = 0.15
+    ransac_iterations: int = 40
+    max_pose_tracks: int = 150
+    ransac_threshold: float = 0.01
+    depth_sigma0: float = 0.0005
+    depth_sigma2: float = 0.0005
+    min_inliers: int = 4
+    seed: int = 0

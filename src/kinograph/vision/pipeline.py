@@ -1,0 +1,407 @@
+"""The vision pipeline: an RGB-D demonstration -> rigid parts with 6-DOF pose tracks (D_v).
+
+    frames (streamed) -> FeatureTracker -> Trajectories -> cluster_trajectories -> Clustering
+      -> estimate_motion per cluster -> background = the least-moving cluster
+      -> part motions relative to the background -> rejection (static, non-rigid, hand, short)
+      -> Perception (parts as PoseTracks in camera0)
+
+See docs/vision.md for the method and how the hand/arm is rejected.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from kinograph.kinematics import se3
+from kinograph.types import PoseTrack
+from kinograph.vision.clustering import Clustering, cluster_trajectories
+from kinograph.vision.config import VisionConfig
+from kinograph.vision.poses import ClusterMotion, estimate_motion, estimate_motion_trimmed, relative_motion
+from kinograph.vision.tracking import FeatureTracker, Trajectories
+
+WORLD = "world"
+
+
+@dataclass(frozen=True)
+class Part:
+    """A rigid part found by the vision pipeline.
+
+    name: ``part1``, ``part2``, … (by decreasing number of trajectories); cluster: cluster id;
+    track: PoseTrack in camera0 of the part's reference point (the centroid of its features at
+    the first frame it is seen) — position (n, 3) m, orientation (n, 4) quaternion relative to
+    that first frame, ``valid`` False where unseen; n_trajectories; frames_seen;
+    rms: median per-frame rigid-fit residual (m); motion: max displacement of the reference
+    point relative to the background (m); rotation: max rotation (rad).
+    """
+
+    name: str
+    cluster: int
+    track: PoseTrack
+    n_trajectories: int
+    frames_seen: int
+    rms: float
+    motion: float
+    rotation: float
+
+
+@dataclass(frozen=True)
+class Rejected:
+    """A non-background cluster that is not reported as a part, and why."""
+
+    cluster: int
+    reason: str
+    n_trajectories: int
+    frames_seen: int
+    detail: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Perception:
+    """Result of :func:`perceive`.
+
+    parts: the rigid parts (N_v = len(parts)); background: the background cluster's motion as a
+    PoseTrack (camera pose change; the identity for a static camera) — every part track is
+    already expressed relative to it; rejected: clusters dropped and why; trajectories and
+    clustering: the raw material (for overlays); timings: seconds per stage; stats: counters.
+    """
+
+    parts: list[Part]
+    background: PoseTrack
+    background_cluster: int
+    rejected: list[Rejected]
+    trajectories: Trajectories
+    clustering: Clustering
+    n_frames: int
+    timings: dict[str, float]
+    stats: dict[str, Any]
+
+    @property
+    def n_parts(self) -> int:
+        return len(self.parts)
+
+    def tracks(self, include_world: bool = True) -> dict[str, PoseTrack]:
+        """Part tracks keyed by name, plus (by default) the static ``world`` (identity poses) —
+        the input of :func:`kinograph.kinematics.select_structure`."""
+        out: dict[str, PoseTrack] = {}
+        if include_world:
+            n = self.n_frames
+            q = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+            out[WORLD] = PoseTrack(np.zeros((n, 3)), q, self.background.timestamps, None, WORLD, "camera0")
+        for p in self.parts:
+            out[p.name] = p.track
+        return out
+
+
+def _motion_track(m: ClusterMotion, name: str, timestamps: np.ndarray | None) -> PoseTrack:
+    p, q = m.centroid_track()
+    p = np.where(m.valid[:, None], p, 0.0)
+    q = np.where(m.valid[:, None], q, np.array([0.0, 0.0, 0.0, 1.0]))
+    # continuous quaternion signs
+    last = None
+    for k in np.flatnonzero(m.valid):
+        if last is not None and q[k] @ last < 0:
+            q[k] = -q[k]
+        last = q[k]
+    return PoseTrack(p, q, timestamps, m.valid.copy(), name, "camera0")
+
+
+def _extent(m: ClusterMotion) -> tuple[float, float]:
+    """Max displacement (m) of the cluster's reference point and max rotation (rad) over valid frames."""
+    if not m.valid.any():
+        return 0.0, 0.0
+    p, q = m.centroid_track()
+    v = m.valid
+    disp = np.linalg.norm(p[v] - m.centroid, axis=1)
+    ang = se3.quat_angle(q[v], np.array([0.0, 0.0, 0.0, 1.0]))
+    # robust maximum (ignore the worst 5 % of frames: glitches)
+    return float(np.percentile(disp, 95)), float(np.percentile(ang, 95))
+
+
+def attached_fraction(a: ClusterMotion, b: ClusterMotion, tol: float) -> tuple[float, int]:
+    """Fraction of the common valid frames in which cluster ``a`` stays rigidly attached to ``b``.
+
+    The relative pose inv(B_t)·A_t is compared with its value at the first common frame (the
+    displacement of a's reference point, metres). Returns (fraction within ``tol``, number of
+    common frames)."""
+    common = a.valid & b.valid
+    n = int(common.sum())
+    if n < 2:
+        return 0.0, n
+    rel = relative_motion(a, b)
+    p, _ = rel.centroid_track()
+    p = p[common]
+    d = np.linalg.norm(p - p[0], axis=1)
+    return float(np.mean(d < tol)), n
+
+
+def moving_frames(m: ClusterMotion, window: int = 3, threshold: float = 0.01) -> np.ndarray:
+    """(n,) bool: valid frames around which (±``window`` frames) the cluster's reference point
+    moves more than ``threshold`` metres."""
+    P, _ = m.centroid_track()
+    out = np.zeros(len(P), dtype=bool)
+    idx = np.flatnonzero(m.valid)
+    for i in idx:
+        j = idx[(idx >= i - window) & (idx <= i + window)]
+        out[i] = np.linalg.norm(P[j].max(0) - P[j].min(0)) > threshold
+    return out
+
+
+def follower_spread(h: ClusterMotion, p: ClusterMotion) -> tuple[float, float, int]:
+    """How loosely cluster ``h`` follows part ``p`` while ``p`` moves: the 90th percentile of
+    the distance of h's reference point (expressed in p's moving frame) from its median (m),
+    the 90th percentile of h's rotation relative to p (rad), and the number of frames used
+    (those where p moves and h is seen)."""
+    mv = moving_frames(p) & h.valid
+    n = int(mv.sum())
+    if n < 5:
+        return float("inf"), float("inf"), n
+    r = relative_motion(h, p)
+    P, Q = r.centroid_track()
+    P, Q = P[mv], Q[mv]
+    spread = float(np.percentile(np.linalg.norm(P - np.median(P, axis=0), axis=1), 90))
+    rot = float(np.percentile(se3.quat_angle(Q, Q[len(Q) // 2]), 90))
+    return spread, rot, n
+
+
+def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamps: np.ndarray | None = None,
+            rng: np.random.Generator | None = None) -> tuple[list[Part], ClusterMotion | None, int, list[Rejected], Clustering, dict[str, float]]:
+    """Cluster trajectories and turn the clusters into parts (no I/O; used by :func:`perceive`)."""
+    cfg = config
+    rng = np.random.default_rng(cfg.seed) if rng is None else rng
+    T = traj.n_frames
+    t0 = time.perf_counter()
+    clus = cluster_trajectories(traj, cfg, rng)
+    t1 = time.perf_counter()
+    motions: dict[int, ClusterMotion] = {}
+    labels = clus.labels.copy()
+    for c in range(clus.n_clusters):
+        if c == 0:
+            motions[c] = estimate_motion(traj, labels == c, cfg, rng)
+            continue
+        motions[c], kept = estimate_motion_trimmed(traj, labels == c, cfg, rng)
+        labels[(labels == c) & ~kept] = -1
+    clus = Clustering(labels, clus.keyframes, clus.sample)
+    t2 = time.perf_counter()
+    timings = {"cluster": t1 - t0, "poses": t2 - t1}
+    if not motions:
+        return [], None, -1, [], clus, timings
+    seen = {c: int(m.valid.sum()) for c, m in motions.items()}
+    ext = {c: _extent(m) for c, m in motions.items()}
+    # background: among clusters seen in at least half the frames (else all), the one whose
+    # reference point moves least; ties -> more trajectories (clusters are sorted by size)
+    pool = [c for c in motions if seen[c] >= 0.5 * T] or list(motions)
+    bg = min(pool, key=lambda c: (round(ext[c][0], 3), c))
+    base = motions[bg]
+    rejected: list[Rejected] = []
+    kept: list[tuple[int, ClusterMotion, float, float]] = []
+    for c, m in motions.items():
+        if c == bg:
+            continue
+        rel = relative_motion(m, base)
+        d, a = _extent(rel)
+        n_seen = int(rel.valid.sum())
+        med_rms = float(np.nanmedian(rel.rms[rel.valid])) if n_seen else float("nan")
+        info = {"motion_m": d, "rotation_rad": a, "rms_m": med_rms}
+        if n_seen < max(cfg.min_track_frames, 0.2 * T):
+            rejected.append(Rejected(c, "short-lived", m.n_tracks, n_seen, info))
+        elif d < cfg.min_motion and a < cfg.min_rotation:
+            rejected.append(Rejected(c, "static", m.n_tracks, n_seen, info))
+        elif not med_rms <= cfg.max_residual:
+            rejected.append(Rejected(c, "non-rigid", m.n_tracks, n_seen, info))
+        else:
+            kept.append((c, rel, d, a))
+    # hand/arm: a cluster that is rigidly attached to another kept cluster for only part of the
+    # time they are both seen (it grasps, moves with it, lets go), and is seen in fewer frames
+    # than that cluster
+    drop: set[int] = set()
+    for c, rel, _, _ in kept:
+        for c2, rel2, _, _ in kept:
+            if c2 == c or c2 in drop:
+                continue
+            frac, n = attached_fraction(rel, rel2, cfg.min_motion)
+            if n >= cfg.min_track_frames and cfg.min_attached_ratio <= frac < 0.98 and rel.valid.sum() < rel2.valid.sum():
+                drop.add(c)
+                rejected.append(Rejected(c, f"attached to cluster {c2} for {frac:.0%} of the time (hand)", rel.n_tracks,
+                                         int(rel.valid.sum()), {"attached_fraction": frac}))
+                break
+    # hand/arm, second rule: a cluster that stays within ``hand_radius`` of a (larger) part
+    # during all of that part's motion without being rigid with it — it holds and moves it
+    for c, rel, _, _ in kept:
+        if c in drop:
+            continue
+        for c2, rel2, _, _ in kept:
+            if c2 == c or c2 in drop or rel.n_tracks > rel2.n_tracks:
+                continue
+            mv2 = moving_frames(rel2)
+            spread, rot, n = follower_spread(rel, rel2)
+            if n >= max(5, 0.6 * int(mv2.sum())) and spread < cfg.hand_radius and rot > cfg.hand_rotation:
+                drop.add(c)
+                rejected.append(Rejected(c, f"follows cluster {c2} loosely while it moves (hand)", rel.n_tracks,
+                                         int(rel.valid.sum()), {"follow_spread_m": spread, "follow_rotation_rad": rot}))
+                break
+    kept = [k for k in kept if k[0] not in drop]
+    kept.sort(key=lambda k: -motions[k[0]].n_tracks)
+    parts = []
+    for i, (c, rel, d, a) in enumerate(kept):
+        name = f"part{i + 1}"
+        parts.append(Part(name, c, _motion_track(rel, name, timestamps), rel.n_tracks, int(rel.valid.sum()),
+                          float(np.nanmedian(rel.rms[rel.valid])), d, a))
+    timings["select"] = time.perf_counter() - t2
+    return parts, base, bg, rejected, clus, timings
+
+
+def _prefetch(it, depth: int = 2):
+    """Iterate ``it`` in a background thread, at most ``depth`` items ahead (PNG decoding releases
+    the GIL, so reading frame k+1 overlaps tracking frame k; memory stays bounded). Exceptions
+    are re-raised in the consumer."""
+    import queue
+    import threading
+
+    q: queue.Queue = queue.Queue(maxsize=depth)
+    done = object()
+    stop = threading.Event()
+
+    def work():
+        try:
+            for x in it:
+                while not stop.is_set():
+                    try:
+                        q.put((True, x), timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                if stop.is_set():
+                    return
+            q.put((True, done))
+        except BaseException as e:  # noqa: BLE001 - handed to the consumer
+            q.put((False, e))
+
+    th = threading.Thread(target=work, daemon=True)
+    th.start()
+    try:
+        while True:
+            ok, x = q.get()
+            if not ok:
+                raise x
+            if x is done:
+                return
+            yield x
+    finally:
+        stop.set()
+
+
+def track_frames(frames: Iterable, camera, config: VisionConfig = VisionConfig(),
+                 progress: Callable[[int, int], None] | None = None, n_frames: int = 0,
+                 prefetch: int = 2) -> tuple[Trajectories, dict[str, float], dict[str, Any]]:
+    """Run the feature tracker over streamed frames (objects with rgb, depth, tag_mask).
+
+    Frames are read ``prefetch`` ahead in a background thread (0 = in the caller's thread);
+    ``read`` in the timings is then the time spent *waiting* for a frame.
+
+    Frames without a tag mask get one from AprilTag detection every ``redetect_every`` frames.
+    Returns (trajectories, timings {read, track, tags}, tracker stats)."""
+    tracker = FeatureTracker(camera, config)
+    t_read = t_track = t_tags = 0.0
+    it = _prefetch(iter(frames), depth=prefetch) if prefetch > 0 else iter(frames)
+    mask = None
+    detector = None
+    k = 0
+    while True:
+        a = time.perf_counter()
+        try:
+            f = next(it)
+        except StopIteration:
+            break
+        b = time.perf_counter()
+        t_read += b - a
+        m = f.tag_mask
+        if m is None:
+            if k % max(config.redetect_every, 1) == 0:
+                from kinograph.vision.tags import detect_tags, make_detector, tag_mask
+
+                detector = detector or make_detector()
+                mask = tag_mask(f.depth.shape, detect_tags(f.rgb, detector), margin=config.tag_margin + 4)
+            m = mask
+        c = time.perf_counter()
+        t_tags += c - b
+        tracker.step(f.rgb, f.depth, m)
+        t_track += time.perf_counter() - c
+        k += 1
+        if progress is not None:
+            progress(k, n_frames)
+    return tracker.result(), {"read": t_read, "tags": t_tags, "track": t_track}, dict(tracker.stats)
+
+
+def perceive(demo, config: VisionConfig = VisionConfig(), progress: Callable[[int, int], None] | None = None,
+             stop: int | None = None) -> Perception:
+    """Run the vision pipeline on a :class:`kinograph.io.demo.Demo` (frames streamed from disk).
+
+    ``stop``: only the first ``stop`` frames. ``progress(done, total)`` is called per frame.
+    """
+    T = demo.n_frames if stop is None else min(stop, demo.n_frames)
+    traj, timings, stats = track_frames(demo.frames(stop=T), demo.camera, config, progress, T)
+    fps = float(getattr(demo.camera, "fps", 30.0) or 30.0)
+    ts = np.arange(traj.n_frames) / fps
+    parts, base, bg, rejected, clus, t2 = analyse(traj, config, ts)
+    timings.update(t2)
+    n = traj.n_frames
+    if base is None:
+        background = PoseTrack(np.zeros((n, 3)), np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)), ts, np.zeros(n, bool), "background", "camera0")
+    else:
+        background = _motion_track(base, "background", ts)
+    stats.update({"n_trajectories": traj.n_tracks, "n_clusters": clus.n_clusters, "trajectory_bytes": traj.nbytes,
+                  "background_trajectories": int(base.n_tracks) if base is not None else 0})
+    return Perception(parts, background, bg, rejected, traj, clus, n, timings, stats)
+
+
+def track_to_dict(tr: PoseTrack) -> dict[str, Any]:
+    """JSON-ready pose track: positions (m) and orientations (x, y, z, w), null where invalid."""
+    pos = [None if not v else [round(float(x), 6) for x in p] for p, v in zip(tr.positions, tr.valid)]
+    ori = None
+    if tr.orientations is not None:
+        ori = [None if not v else [round(float(x), 7) for x in q] for q, v in zip(tr.orientations, tr.valid)]
+    return {"name": tr.name, "frame": tr.frame, "positions": pos, "orientations": ori,
+            "valid": [bool(v) for v in tr.valid]}
+
+
+def _finite(x: Any) -> Any:
+    """Non-finite floats become None (JSON has no NaN), recursively."""
+    if isinstance(x, float):
+        return x if np.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_finite(v) for v in x]
+    return x
+
+
+def perception_to_dict(p: Perception, with_tracks: bool = True) -> dict[str, Any]:
+    """The ``kinograph perceive --json`` document (see docs/vision.md); strictly valid JSON."""
+    d: dict[str, Any] = {
+        "frame": "camera0",
+        "n_frames": p.n_frames,
+        "n_parts": p.n_parts,
+        "parts": [],
+        "background": {"cluster": p.background_cluster,
+                       "n_trajectories": int(p.stats.get("background_trajectories", 0)),
+                       "frames_seen": p.background.n_valid},
+        "rejected": [{"cluster": r.cluster, "reason": r.reason, "n_trajectories": r.n_trajectories,
+                      "frames_seen": r.frames_seen, **{k: float(v) for k, v in r.detail.items()}} for r in p.rejected],
+        "n_trajectories": int(p.trajectories.n_tracks),
+        "timings_s": {k: round(float(v), 4) for k, v in p.timings.items()},
+    }
+    for part in p.parts:
+        e: dict[str, Any] = {"id": part.name, "cluster": part.cluster, "n_trajectories": part.n_trajectories,
+                             "frames_seen": part.frames_seen, "rms_m": part.rms, "motion_m": part.motion,
+                             "rotation_deg": float(np.degrees(part.rotation))}
+        if with_tracks:
+            e["track"] = track_to_dict(part.track)
+        d["parts"].append(e)
+    if with_tracks:
+        d["background"]["track"] = track_to_dict(p.background)
+    return _finite(d)
