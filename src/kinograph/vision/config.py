@@ -78,7 +78,7 @@ class VisionConfig:
     max_keyframes: int = 120
     min_track_frames: int = 8
     min_common: int = 5
-    rigid_tolerance: float = 0.012
+    rigid_tolerance: float = 0.006
     min_cluster_size: int = 6
     static_tolerance: float = 0.015
     motion_scale: float = 0.05
