@@ -147,6 +147,40 @@ def thin_mask(track: PoseTrack, sp: float, sr: float) -> np.ndarray:
     return keep
 
 
+def thin_frames(tracks: list[PoseTrack], sp: float, sr: float) -> np.ndarray:
+    """:func:`thin_mask` for K synchronized tracks at once: keep a frame when any part moved at least
+    σ_pos (or σ_rot) since the last kept frame. Every pair is then scored on the same frames, so the
+    structure's edge costs (BIC/2) are comparable — a part that moves little is not penalised for
+    having fewer kept poses than one that moves a lot."""
+    n = len(tracks[0])
+    keep = np.zeros(n, dtype=bool)
+    keep[0] = keep[n - 1] = True
+    last = np.zeros(len(tracks), dtype=int)  # per track: frame index of its pose at the last kept frame
+    P = [t.positions for t in tracks]
+    Q = [t.orientations for t in tracks]
+    V = [t.valid for t in tracks]
+    cos_half = float(np.cos(0.5 * sr))
+    for i in range(1, n):
+        moved = False
+        for k in range(len(tracks)):
+            if not V[k][i] or not V[k][last[k]]:
+                continue
+            d = P[k][i] - P[k][last[k]]
+            if d @ d >= sp * sp or (Q[k] is not None and abs(float(Q[k][i] @ Q[k][last[k]])) <= cos_half):
+                moved = True
+                break
+        if moved:
+            keep[i] = True
+            for k in range(len(tracks)):
+                if V[k][i]:
+                    last[k] = i
+        else:
+            for k in range(len(tracks)):
+                if V[k][i] and not V[k][last[k]]:
+                    last[k] = i
+    return keep
+
+
 # ----------------------------------------------------------------------------------------------
 # likelihood
 
@@ -765,11 +799,20 @@ class Selection:
         ]
 
 
-def fit_all(track: PoseTrack, config: FitConfig = FitConfig(), types=TYPES) -> Selection:
-    """Fit every model type to the track with one shared noise scale; select the lowest BIC."""
+def fit_all(track: PoseTrack, config: FitConfig = FitConfig(), types=TYPES, frames: np.ndarray | None = None) -> Selection:
+    """Fit every model type to the track with one shared noise scale; select the lowest BIC.
+
+    ``frames``: a (len(track),) mask of the frames to score (e.g. :func:`thin_frames` over all parts,
+    so that every pair of a structure is scored on the same frames); default: this track's own
+    :func:`thin_mask`.
+    """
     t = _check_track(track)
     sigma = estimate_sigma(t, config)
-    keep = thin_mask(t, *sigma) if config.thin else None
+    if frames is not None:
+        keep = np.asarray(frames, bool)[track.valid]
+        keep[0] = keep[-1] = True
+    else:
+        keep = thin_mask(t, *sigma) if config.thin else None
     models = {ty: fit_model(track, ty, config, _sigma=sigma, _keep=keep) for ty in types}
     best = min(models.values(), key=lambda m: m.bic)
     return Selection(models, best)

@@ -17,7 +17,7 @@ import numpy as np
 
 from kinograph.errors import InputError
 from kinograph.kinematics import se3
-from kinograph.kinematics.models import FitConfig, FitResult, Selection, fit_all, fit_model
+from kinograph.kinematics.models import FitConfig, FitResult, Selection, fit_all, fit_model, thin_frames
 from kinograph.types import Joint, KinematicGraph, PoseTrack
 
 
@@ -38,12 +38,17 @@ def fit_pairs(tracks: dict[str, PoseTrack], config: FitConfig = FitConfig()) -> 
     Pairs seen together in fewer than 3 frames get no entry (no edge).
     """
     _check_lengths(tracks)
+    frames = None
+    if config.thin:  # one set of frames for every pair: comparable edge costs
+        sp = config.sigma_pos if config.sigma_pos is not None else config.sigma_pos_floor
+        sr = config.sigma_rot if config.sigma_rot is not None else config.sigma_rot_floor
+        frames = thin_frames(list(tracks.values()), sp, sr)
     out: dict[tuple[str, str], Selection] = {}
     for a, b in combinations(tracks, 2):
         rel = tracks[b].relative_to(tracks[a])
         if rel.n_valid < 3:
             continue
-        out[(a, b)] = fit_all(rel, config)
+        out[(a, b)] = fit_all(rel, config, frames=frames)
     return out
 
 

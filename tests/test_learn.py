@@ -1,0 +1,145 @@
+"""End to end: `kinograph learn` on small rendered demos, the URDF round trip, `kinograph demo`."""
+
+import json
+import os
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from kinograph.cli import main
+from kinograph.eval.compare import compare
+from kinograph.io.demo import Demo
+from kinograph.pipeline import LearnOptions, learn
+from kinograph.sim import simulate
+
+W, H = 640, 480  # at 320×240 the texture-poor door gets too few features (see docs/vision.md)
+
+
+@pytest.fixture(scope="module")
+def door(tmp_path_factory):
+    out = tmp_path_factory.mktemp("door") / "demo"
+    simulate("door", out, seed=0, width=W, height=H)
+    return Demo.open(out)
+
+
+@pytest.fixture(scope="module")
+def chair(tmp_path_factory):
+    """The office chair: seat swivels on the base (revolute), backrest reclines on the seat (revolute)."""
+    out = tmp_path_factory.mktemp("chair") / "demo"
+    simulate("office_chair", out, seed=0, width=W, height=H)
+    return Demo.open(out)
+
+
+def run(argv, capsys):
+    code = 0
+    try:
+        main(argv)
+    except SystemExit as e:
+        code = e.code
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_door_one_revolute_joint_within_5_degrees(door):
+    res = learn(door, door.captions[0])
+    comp = compare(res.graph, res.perception, door.groundtruth)
+    assert len(comp) == 1
+    c = comp[0]
+    assert c.learned_type == "revolute", comp
+    assert c.axis_error_deg < 5.0, comp
+
+
+def test_two_part_object_with_caption_finds_both_joints(chair):
+    res = learn(chair, chair.captions[0])
+    comp = compare(res.graph, res.perception, chair.groundtruth)
+    assert [(c.truth_parent, c.truth_child) for c in comp] == [("world", "seat"), ("seat", "backrest")]
+    assert [c.learned_type for c in comp] == ["revolute", "revolute"], comp
+    assert all(c.axis_error_deg < 5.0 for c in comp), comp
+
+
+def test_learn_cli_writes_outputs_and_urdf_round_trip(door, tmp_path, capsys):
+    out = tmp_path / "learned"
+    code, stdout, err = run(["learn", str(door.path), "--out", str(out)], capsys)
+    assert code == 0, err
+    assert {p.name for p in out.iterdir()} == {"graph.json", "model.urdf", "overlay.png"}
+    g = json.loads((out / "graph.json").read_text())
+    assert g["frame"] == "camera0" and g["caption"] == door.captions[0]
+    for j in g["joints"]:
+        assert {"parent", "child", "type", "axis", "origin", "range", "q", "bic", "evidence"} <= set(j)
+        assert j["evidence"] in {"vision", "language", "both"}
+        assert len(j["q"]) == door.n_frames
+    ET.parse(out / "model.urdf")
+    rep = g["urdf_replay_error"]
+    assert rep["position_median_m"] < 0.02, rep  # the URDF replays the perceived motion
+    import mujoco
+
+    mujoco.MjModel.from_xml_path(str(out / "model.urdf"))
+
+
+def test_learn_vision_only_and_explicit_caption(door, tmp_path, capsys):
+    code, _, err = run(["learn", str(door.path), "--language", "none", "--out", str(tmp_path / "a")], capsys)
+    assert code == 0, err
+    g = json.loads((tmp_path / "a" / "graph.json").read_text())
+    assert all(j["evidence"] == "vision" for j in g["joints"])
+    code, _, err = run(["learn", str(door.path), "--caption", "The door swings open.", "--language", "dictionary",
+                        "--out", str(tmp_path / "b")], capsys)
+    assert code == 0, err
+
+
+@pytest.mark.parametrize(
+    "setup,message",
+    [
+        ("missing", "no such directory"),
+        ("no_camera", "camera.json"),
+        ("empty_caption", "--caption: the caption is empty"),
+        ("bad_language", "--language"),
+    ],
+)
+def test_learn_bad_input(door, tmp_path, capsys, setup, message):
+    import shutil
+
+    args = ["learn"]
+    if setup == "missing":
+        args.append(str(tmp_path / "nope"))
+    elif setup == "no_camera":
+        d = tmp_path / "copy"
+        shutil.copytree(door.path, d)
+        (d / "camera.json").unlink()
+        args.append(str(d))
+    else:
+        args.append(str(door.path))
+    if setup == "empty_caption":
+        args += ["--caption", "  "]
+    if setup == "bad_language":
+        args += ["--language", "klingon"]
+    args += ["--out", str(tmp_path / "out")]
+    code, _, err = run(args, capsys)
+    assert code == 2
+    assert message in err, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()  # nothing half-written
+
+
+def test_object_that_never_moves(door, tmp_path, capsys):
+    import shutil
+
+    out = tmp_path / "still"
+    shutil.copytree(door.path, out)
+    for sub in ("rgb", "depth", "mask"):
+        if (out / sub).is_dir():
+            first = out / sub / "000000.png"
+            for f in sorted((out / sub).glob("*.png"))[1:]:
+                shutil.copyfile(first, f)  # every frame is the first one: nothing moves
+    code, _, err = run(["learn", str(out), "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and "no moving part found" in err
+
+
+def test_demo_command_small(tmp_path, capsys):
+    code, out, err = run(["demo", "--out", str(tmp_path / "d"), "--width", "240", "--height", "180",
+                          "--frames", "90"], capsys)
+    assert code == 0, err
+    assert "learned vs ground truth" in out
+    assert (tmp_path / "d" / "learned" / "model.urdf").exists()
