@@ -51,6 +51,8 @@ def learn(
     perception: Perception | None = None,
 ) -> LearnResult:
     """Learn the kinematic graph of the object moved in ``demo`` (narrated by ``caption``)."""
+    if options.language not in LANGUAGE_MODES:  # fail before the long vision step
+        raise KinographError(f"--language: expected one of {', '.join(LANGUAGE_MODES)}, got {options.language!r}")
     perception = perception or perceive(demo, options.vision, progress)             # D_v
     if perception.n_parts == 0:
         raise KinographError(f"{demo.path}: no moving part found (nothing in the video moves rigidly)")
@@ -62,8 +64,6 @@ def learn(
 
 
 def _mentions(caption: str | None, options: LearnOptions) -> list[Mention]:
-    if options.language not in LANGUAGE_MODES:
-        raise KinographError(f"--language: expected one of {', '.join(LANGUAGE_MODES)}, got {options.language!r}")
     if not caption or options.language == "none":
         return []
     return ground_caption(caption, make_grounder(options.language, options.backend))
