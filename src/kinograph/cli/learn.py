@@ -125,7 +125,7 @@ def learn(
 
 @app.command()
 def demo(
-    object: str = typer.Option("microwave", "--object", help="Built-in object to render (see `kinograph simulate --help`)."),
+    object: str = typer.Option("office_chair", "--object", help="Built-in object to render (see `kinograph simulate --help`)."),
     out: Path = typer.Option(Path("kinograph-demo"), "--out", help="Where the demo and the learned model go."),
     seed: int = typer.Option(0, help="Seed of the rendered scene."),
     width: int = typer.Option(640, help="Image width."),
