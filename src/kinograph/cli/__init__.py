@@ -45,25 +45,12 @@ from kinograph.cli import evaluation as _evaluation  # noqa: E402,F401
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Entry point. Usage errors are click's (message + exit 2, help for no arguments); our own
+    :class:`KinographError` becomes one line on stderr and exit 2."""
     from kinograph.errors import KinographError
 
     try:
-        app(args=argv, standalone_mode=False)
+        app(args=argv, standalone_mode=True)
     except KinographError as err:
         print(f"kinograph: {err}", file=sys.stderr)
         sys.exit(2)
-    except typer.Exit as e:
-        sys.exit(e.exit_code)
-    except typer.Abort:
-        print("kinograph: aborted", file=sys.stderr)
-        sys.exit(130)
-    except KeyboardInterrupt:
-        print("kinograph: interrupted", file=sys.stderr)
-        sys.exit(130)
-    except Exception as e:  # click usage errors and the like
-        import click
-
-        if isinstance(e, click.exceptions.ClickException):
-            e.show()
-            sys.exit(e.exit_code)
-        raise

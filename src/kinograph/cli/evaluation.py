@@ -2,4 +2,104 @@
 
 from __future__ import annotations
 
-from kinograph.cli import app, bench_app  # noqa: F401
+import time
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from kinograph.cli import app, bench_app, console  # noqa: F401
+
+
+@bench_app.callback(invoke_without_command=True)
+def bench(
+    ctx: typer.Context,
+    preset: Optional[str] = typer.Option(None, "--preset", help="Reproduce the paper's Tables I and II on this dataset preset ('paper': 28 demos x 5 captions; 'mini': one demo per object)."),
+    data: Optional[Path] = typer.Option(None, "--data", help="An already rendered dataset directory (kinograph dataset --out DIR). Default: render the preset into the cache (~/.cache/kinograph/bench/), reused on later runs."),
+    out: Path = typer.Option(Path("bench-out"), "--out", help="Directory for bench.md, bench.json and bench.png (created; files replaced)."),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="Also write the full JSON result here."),
+    workers: int = typer.Option(1, "--workers", min=1, help="Processes over demos (rendering and evaluation)."),
+    frames: Optional[int] = typer.Option(None, "--frames", min=10, help="Render every demo with exactly N frames (default: each motion's natural length). Ignored with --data."),
+    width: int = typer.Option(640, "--width", min=64, help="Rendered image width in pixels (ignored with --data)."),
+    height: int = typer.Option(480, "--height", min=48, help="Rendered image height in pixels (ignored with --data)."),
+    seed: int = typer.Option(0, "--seed", help="Dataset seed (each demo's seed derives from it)."),
+    noun_evidence: bool = typer.Option(True, "--noun-evidence/--no-noun-evidence", help="Let head nouns resolve ambiguous verbs (the default of kinograph learn); --no-noun-evidence grounds verbs only, as the paper did."),
+    tags: bool = typer.Option(True, "--tags/--no-tags", help="Also build the AprilTag graph G* and score against it (the paper's ground-truth path)."),
+    groundings: Optional[str] = typer.Option(None, "--groundings", help="Comma-separated Table II language settings, e.g. 'dictionary,hard-glove,soft-glove' (default: those, plus hard-minilm,soft-minilm when MiniLM is installed). Table I's 'ours' is hard-glove."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars on stderr."),
+) -> None:
+    """Benchmarks that print tables. With --preset: the paper's Table I (N*, N_v, S_v, S_h, S_s, e_param)
+    and Table II (Success / Ambig. / WA per grounder over 5 captions), scored against groundtruth.json and
+    the AprilTag graph G*, printed beside the paper's numbers and written as markdown, JSON and PNG."""
+    if ctx.invoked_subcommand is not None:
+        return
+    if preset is None:
+        typer.echo(ctx.get_help())
+        raise typer.Exit(0)
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from kinograph.eval.paper import (BenchConfig, ensure_dataset, find_demos, parse_groundings, rich_tables,
+                                      run_paper_bench, write_outputs)
+
+    chosen = parse_groundings(groundings)  # bad values fail before any long work
+    con = console()
+    err = console(stderr=True)
+    t0 = time.perf_counter()
+
+    def bar(label: str):
+        return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                        TextColumn("{task.fields[info]}"), console=err, transient=True, disable=not progress)
+
+    render_s = 0.0
+    if data is None:
+        from kinograph.sim.dataset import jobs_for
+
+        n = len(jobs_for(preset, seed))
+        with bar("rendering") as p:
+            task = p.add_task("rendering demos", total=n, info="")
+            root, render_s, rendered = ensure_dataset(
+                preset, None, seed, frames, width, height, workers,
+                lambda r: p.update(task, advance=1, info=r["name"]))
+        err.print(f"dataset: {root} ({'rendered in %.0f s' % render_s if rendered else 'cached'})")
+    else:
+        root, _, _ = ensure_dataset(preset, data, seed, frames, width, height, workers)
+    paths = find_demos(root)
+    cfg = BenchConfig(noun_evidence=noun_evidence, tags=tags, groundings=chosen)
+    with bar("evaluating") as p:
+        task = p.add_task("evaluating demos", total=len(paths), info="")
+        frame_task = p.add_task("  vision frames", total=None, info="") if workers == 1 else None
+
+        def on_demo(r):
+            p.update(task, advance=1, info=f"{r['name']}: N_v={r['n_vision']}")
+
+        def on_frame(done, total):
+            if frame_task is not None:
+                p.update(frame_task, completed=done, total=total)
+
+        meta = {"command": _command(preset, data, workers, frames, width, height, noun_evidence), "preset": preset,
+                "dataset": str(root), "render_s": render_s, "frames": frames if data is None else None, "seed": seed}
+        result = run_paper_bench(paths, cfg, workers, on_demo, on_frame if workers == 1 else None, meta)
+    result["meta"]["seconds"] = time.perf_counter() - t0
+    files = write_outputs(result, out, json_out)
+    for t in rich_tables(result):
+        con.print(t)
+    st = result["stages"]
+    con.print("time per stage (s, summed over demos): " + ", ".join(f"{k} {v:.1f}" for k, v in st.items())
+              + f"; render {render_s:.1f}; wall total {result['meta']['seconds']:.1f}")
+    con.print("wrote " + ", ".join(str(f) for f in files.values()))
+
+
+def _command(preset, data, workers, frames, width, height, noun_evidence) -> str:
+    parts = ["kinograph bench", f"--preset {preset}"]
+    if data is not None:
+        parts.append(f"--data {data}")
+    else:
+        if frames:
+            parts.append(f"--frames {frames}")
+        if (width, height) != (640, 480):
+            parts.append(f"--width {width} --height {height}")
+    if workers != 1:
+        parts.append(f"--workers {workers}")
+    if not noun_evidence:
+        parts.append("--no-noun-evidence")
+    return " ".join(parts)
