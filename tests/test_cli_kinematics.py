@@ -7,7 +7,6 @@ import sys
 import numpy as np
 import pytest
 
-from kinograph.cli import main
 from kinograph.eval.real_tracks import data_root
 from kinograph.io.tracks import write_track
 
@@ -17,18 +16,9 @@ DOOR = data_root() / "cabinet_one" / "001.log"
 DRAWER = data_root() / "drawer_one" / "001.log"
 
 
-def run(argv, capsys):
-    code = 0
-    try:
-        main(argv)
-    except SystemExit as e:
-        code = e.code
-    out, err = capsys.readouterr()
-    return code, out, err
 
-
-def test_fit_json(capsys):
-    code, out, err = run(["fit", "--json", str(DOOR), str(DRAWER)], capsys)
+def test_fit_json(cli):
+    code, out, err = cli(["fit", "--json", str(DOOR), str(DRAWER)])
     assert code == 0, err
     data = json.loads(out)
     assert [d["type"] for d in data] == ["revolute", "prismatic"]
@@ -38,15 +28,15 @@ def test_fit_json(capsys):
         assert abs(np.linalg.norm(d["axis"]) - 1) < 1e-9
 
 
-def test_fit_table(capsys):
-    code, out, _ = run(["fit", str(DOOR)], capsys)
+def test_fit_table(cli):
+    code, out, _ = cli(["fit", str(DOOR)])
     assert code == 0 and "revolute" in out and "BIC" in out
 
 
-def test_fit_sigma_options(capsys):
-    code, out, _ = run(["fit", "--json", "--sigma-pos", "0.02", "--sigma-rot", "auto", str(DOOR)], capsys)
+def test_fit_sigma_options(cli):
+    code, out, _ = cli(["fit", "--json", "--sigma-pos", "0.02", "--sigma-rot", "auto", str(DOOR)])
     assert code == 0 and json.loads(out)[0]["sigma_pos"] == 0.02
-    code, _, err = run(["fit", "--sigma-pos", "-1", str(DOOR)], capsys)
+    code, _, err = cli(["fit", "--sigma-pos", "-1", str(DOOR)])
     assert code == 2 and "--sigma-pos: must be a positive number" in err
 
 
@@ -58,31 +48,31 @@ def test_fit_sigma_options(capsys):
         ("0 0 0\nnan 0 0\n1 1 1\n", "bad.log:2: NaN or infinite value"),
     ],
 )
-def test_fit_bad_input_one_line(tmp_path, capsys, content, message):
+def test_fit_bad_input_one_line(tmp_path, content, message, cli):
     f = tmp_path / "bad.log"
     f.write_text(content)
-    code, out, err = run(["fit", str(f)], capsys)
+    code, out, err = cli(["fit", str(f)])
     assert code == 2
     assert message in err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
 
 
-def test_fit_warns_on_non_unit_quaternions(tmp_path, capsys):
+def test_fit_warns_on_non_unit_quaternions(tmp_path, cli):
     f = tmp_path / "q.log"
     f.write_text("".join(f"{0.01*i} 0 0 0 0 0 {2 if i == 0 else 1}\n" for i in range(10)))
-    code, out, err = run(["fit", "--json", str(f)], capsys)
+    code, out, err = cli(["fit", "--json", str(f)])
     assert code == 0 and "warning" in err and "non-unit quaternion" in err
     assert json.loads(out)[0]["type"] in {"rigid", "prismatic"}
 
 
-def test_structure_json(tmp_path, capsys):
+def test_structure_json(tmp_path, cli):
     tracks, truth = chain_tracks(n=150)
     files = []
     for name, t in tracks.items():
         p = tmp_path / f"{name}.csv"
         write_track(p, t)
         files.append(str(p))
-    code, out, err = run(["structure", "--json", "--sigma-pos", "0.003", "--sigma-rot", "0.01", *files], capsys)
+    code, out, err = cli(["structure", "--json", "--sigma-pos", "0.003", "--sigma-rot", "0.01", *files])
     assert code == 0, err
     g = json.loads(out)
     assert g["parts"] == ["background", "lid", "slider"]
@@ -90,12 +80,12 @@ def test_structure_json(tmp_path, capsys):
     assert got == {k: v[0] for k, v in truth.items()}
 
 
-def test_structure_different_lengths(tmp_path, capsys):
+def test_structure_different_lengths(tmp_path, cli):
     a = tmp_path / "a.log"
     b = tmp_path / "b.log"
     a.write_text("0 0 0\n0 0 1\n0 0 2\n0 0 3\n")
     b.write_text("0 0 0\n0 0 1\n0 0 2\n")
-    code, _, err = run(["structure", str(a), str(b)], capsys)
+    code, _, err = cli(["structure", str(a), str(b)])
     assert code == 2 and "b.log: has 3 poses but" in err and "synchronized" in err
 
 

@@ -9,7 +9,6 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from kinograph.cli import main
 from kinograph.eval.compare import compare
 from kinograph.io.demo import Demo
 from kinograph.pipeline import LearnOptions, learn
@@ -33,15 +32,6 @@ def chair(tmp_path_factory):
     return Demo.open(out)
 
 
-def run(argv, capsys):
-    code = 0
-    try:
-        main(argv)
-    except SystemExit as e:
-        code = e.code
-    out, err = capsys.readouterr()
-    return code, out, err
-
 
 def test_door_one_revolute_joint_within_5_degrees(door):
     res = learn(door, door.captions[0])
@@ -60,9 +50,9 @@ def test_two_part_object_with_caption_finds_both_joints(chair):
     assert all(c.axis_error_deg < 5.0 for c in comp), comp
 
 
-def test_learn_cli_writes_outputs_and_urdf_round_trip(door, tmp_path, capsys):
+def test_learn_cli_writes_outputs_and_urdf_round_trip(door, tmp_path, cli):
     out = tmp_path / "learned"
-    code, stdout, err = run(["learn", str(door.path), "--out", str(out)], capsys)
+    code, stdout, err = cli(["learn", str(door.path), "--out", str(out)])
     assert code == 0, err
     assert {p.name for p in out.iterdir()} == {"graph.json", "model.urdf", "overlay.png"}
     g = json.loads((out / "graph.json").read_text())
@@ -79,13 +69,13 @@ def test_learn_cli_writes_outputs_and_urdf_round_trip(door, tmp_path, capsys):
     mujoco.MjModel.from_xml_path(str(out / "model.urdf"))
 
 
-def test_learn_vision_only_and_explicit_caption(door, tmp_path, capsys):
-    code, _, err = run(["learn", str(door.path), "--language", "none", "--out", str(tmp_path / "a")], capsys)
+def test_learn_vision_only_and_explicit_caption(door, tmp_path, cli):
+    code, _, err = cli(["learn", str(door.path), "--language", "none", "--out", str(tmp_path / "a")])
     assert code == 0, err
     g = json.loads((tmp_path / "a" / "graph.json").read_text())
     assert all(j["evidence"] == "vision" for j in g["joints"])
-    code, _, err = run(["learn", str(door.path), "--caption", "The door swings open.", "--language", "dictionary",
-                        "--out", str(tmp_path / "b")], capsys)
+    code, _, err = cli(["learn", str(door.path), "--caption", "The door swings open.", "--language", "dictionary",
+                        "--out", str(tmp_path / "b")])
     assert code == 0, err
 
 
@@ -98,7 +88,7 @@ def test_learn_vision_only_and_explicit_caption(door, tmp_path, capsys):
         ("bad_language", "--language"),
     ],
 )
-def test_learn_bad_input(door, tmp_path, capsys, setup, message):
+def test_learn_bad_input(door, tmp_path, setup, message, cli):
     import shutil
 
     args = ["learn"]
@@ -116,14 +106,14 @@ def test_learn_bad_input(door, tmp_path, capsys, setup, message):
     if setup == "bad_language":
         args += ["--language", "klingon"]
     args += ["--out", str(tmp_path / "out")]
-    code, _, err = run(args, capsys)
+    code, _, err = cli(args)
     assert code == 2
     assert message in err, err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "out").exists()  # nothing half-written
 
 
-def test_object_that_never_moves(door, tmp_path, capsys):
+def test_object_that_never_moves(door, tmp_path, cli):
     import shutil
 
     out = tmp_path / "still"
@@ -133,13 +123,13 @@ def test_object_that_never_moves(door, tmp_path, capsys):
             first = out / sub / "000000.png"
             for f in sorted((out / sub).glob("*.png"))[1:]:
                 shutil.copyfile(first, f)  # every frame is the first one: nothing moves
-    code, _, err = run(["learn", str(out), "--out", str(tmp_path / "o")], capsys)
+    code, _, err = cli(["learn", str(out), "--out", str(tmp_path / "o")])
     assert code == 2 and "no moving part found" in err
 
 
-def test_demo_command_small(tmp_path, capsys):
-    code, out, err = run(["demo", "--out", str(tmp_path / "d"), "--width", "240", "--height", "180",
-                          "--frames", "90"], capsys)
+def test_demo_command_small(tmp_path, cli):
+    code, out, err = cli(["demo", "--out", str(tmp_path / "d"), "--width", "240", "--height", "180",
+                          "--frames", "90"])
     assert code == 0, err
     assert "learned vs ground truth" in out
     assert (tmp_path / "d" / "learned" / "model.urdf").exists()

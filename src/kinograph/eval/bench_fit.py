@@ -36,6 +36,17 @@ def _peak_mb(track, cfg) -> float:
     return peak / 2**20
 
 
+def _speed_cells(r: dict) -> list[str]:
+    return [
+        str(r["poses"]),
+        "yes" if r["full_pose"] else "no",
+        f"{r['median_ms_prismatic_track']:.1f}",
+        f"{r['median_ms_revolute_track']:.1f}",
+        f"{r['us_per_pose']:.1f}",
+        f"{r['peak_mb']:.1f}",
+    ]
+
+
 def run_bench_fit(sizes: list[int], repeats: int, json_out: Path | None, console: Console,
                   readme: Path | None = None) -> dict:
     cfg = FitConfig()
@@ -64,14 +75,7 @@ def run_bench_fit(sizes: list[int], repeats: int, json_out: Path | None, console
     for c in ("poses", "orientation", "ms (drawer-like)", "ms (door-like)", "µs / pose", "peak MiB"):
         t.add_column(c, justify="right")
     for r in rows:
-        t.add_row(
-            str(r["poses"]),
-            "yes" if r["full_pose"] else "no",
-            f"{r['median_ms_prismatic_track']:.1f}",
-            f"{r['median_ms_revolute_track']:.1f}",
-            f"{r['us_per_pose']:.1f}",
-            f"{r['peak_mb']:.1f}",
-        )
+        t.add_row(*_speed_cells(r))
     console.print(t)
 
     # accuracy on the real recordings
@@ -130,17 +134,7 @@ def run_bench_fit(sizes: list[int], repeats: int, json_out: Path | None, console
 def to_markdown(r: dict) -> str:
     speed = markdown_table(
         ["poses", "orientation", "ms, drawer-like track", "ms, door-like track", "µs / pose", "peak MiB"],
-        [
-            [
-                str(x["poses"]),
-                "yes" if x["full_pose"] else "no",
-                f"{x['median_ms_prismatic_track']:.1f}",
-                f"{x['median_ms_revolute_track']:.1f}",
-                f"{x['us_per_pose']:.1f}",
-                f"{x['peak_mb']:.1f}",
-            ]
-            for x in r["speed"]
-        ],
+        [_speed_cells(x) for x in r["speed"]],
         ["r", "c", "r", "r", "r", "r"],
     )
     real = markdown_table(
