@@ -27,6 +27,7 @@ def bench(
     tags: bool = typer.Option(True, "--tags/--no-tags", help="Also build the AprilTag graph G* and score against it (the paper's ground-truth path)."),
     groundings: Optional[str] = typer.Option(None, "--groundings", help="Comma-separated Table II language settings, e.g. 'dictionary,hard-glove,soft-glove' (default: those, plus hard-minilm,soft-minilm when MiniLM is installed). Table I's 'ours' is hard-glove."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars on stderr."),
+    readme: Optional[Path] = typer.Option(None, "--readme", help="Also replace the bench-paper section of this README with the tables."),
 ) -> None:
     """Benchmarks that print tables. With --preset: the paper's Table I (N*, N_v, S_v, S_h, S_s, e_param)
     and Table II (Success / Ambig. / WA per grounder over 5 captions), scored against groundtruth.json and
@@ -81,6 +82,11 @@ def bench(
         result = run_paper_bench(paths, cfg, workers, on_demo, on_frame if workers == 1 else None, meta)
     result["meta"]["seconds"] = time.perf_counter() - t0
     files = write_outputs(result, out, json_out)
+    if readme is not None:
+        from kinograph.eval.paper import render_markdown
+        from kinograph.eval.readme import update_section
+
+        update_section(readme, "bench-paper", render_markdown(result))
     for t in rich_tables(result):
         con.print(t)
     st = result["stages"]
