@@ -51,6 +51,9 @@ def main(argv: list[str] | None = None) -> None:
 
     try:
         app(args=argv, standalone_mode=True)
+    except SystemExit as e:  # click ends every run with sys.exit; success returns normally
+        if e.code not in (0, None):
+            raise
     except KinographError as err:
         print(f"kinograph: {err}", file=sys.stderr)
         sys.exit(2)
