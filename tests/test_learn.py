@@ -4,14 +4,13 @@ import json
 import os
 import xml.etree.ElementTree as ET
 
-import numpy as np
 import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from kinograph.eval.compare import compare
 from kinograph.io.demo import Demo
-from kinograph.pipeline import LearnOptions, learn
+from kinograph.pipeline import learn
 from kinograph.sim import simulate
 
 W, H = 640, 480  # at 320×240 the texture-poor door gets too few features (see docs/vision.md)

@@ -27,7 +27,7 @@ def test_lift_backprojects_a_plane_and_rejects_edges_and_holes():
     uv = np.array([[100.0, 50.0], [200.0, 120.0], [55.0, 105.0], [260.0, 30.0], [0.0, 0.0]])
     X, ok = lift(uv, depth, INTR, edge_radius=7)
     assert ok.tolist() == [True, False, False, True, False]
-    np.testing.assert_allclose(X[0], INTR.backproject(uv[:1], np.array([2.0]))[0])
+    np.testing.assert_allclose(X[0], INTR.backproject(uv[:1, 0], uv[:1, 1], np.array([2.0]))[0])
     np.testing.assert_allclose(X[3, 2], 1.0)
     assert np.isnan(X[1]).all()
 
@@ -114,7 +114,6 @@ def test_average_linkage_ignores_unknown_pairs_and_needs_evidence():
 def _scene_trajectories(rng, T=80, noise=0.002, n_per=40, short=True):
     """Static background, a door rotating about a vertical axis and a translating drawer;
     trajectories are born and die at random times (short overlaps), plus outliers."""
-    groups = []
     bg = rng.uniform([-1, -0.8, 2.5], [1, 0.8, 3.0], (n_per * 2, 3))
     door = rng.uniform([0.0, -0.6, 0.0], [0.7, 0.6, 0.01], (n_per, 3))
     drawer = rng.uniform([-0.8, 0.3, 1.8], [-0.3, 0.6, 1.9], (n_per, 3))

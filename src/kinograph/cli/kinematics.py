@@ -10,7 +10,6 @@ from typing import Optional
 
 import numpy as np
 import typer
-from rich.console import Console
 from rich.table import Table
 
 from kinograph.cli import app, bench_app, console as make_console

@@ -9,9 +9,10 @@ from kinograph.types import KinematicGraph
 
 
 def _project(camera, X: np.ndarray) -> tuple[int, int] | None:
-    if X[2] <= 1e-3:
-        return None
-    return int(round(camera.fx * X[0] / X[2] + camera.cx)), int(round(camera.fy * X[1] / X[2] + camera.cy))
+    uv = camera.project(X)
+    if not np.all(np.isfinite(uv)):
+        return None  # behind the camera
+    return int(round(uv[0])), int(round(uv[1]))
 
 
 def overlay_image(demo, perception, graph: KinematicGraph, axis_length: float = 0.25) -> np.ndarray:

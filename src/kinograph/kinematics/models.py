@@ -230,7 +230,6 @@ def _robust_lm(residuals, x0, block: int, f_scale: float, max_iter: int):
         return float(np.sum(2.0 * (np.sqrt(1.0 + z) - 1.0))), np.repeat(1.0 / np.sqrt(1.0 + z), block)
 
     x = np.asarray(x0, dtype=float).copy()
-    p = len(x)
     r = residuals(x[None])[0]
     if not np.all(np.isfinite(r)):
         return None

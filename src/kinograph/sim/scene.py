@@ -276,7 +276,7 @@ def build_stage(obj: ObjectModel, knobs: Knobs, rng: np.random.Generator, width:
     Rcam = _look_at(eye, centre)
     cam = spec.worldbody.add_camera(name="kg_cam", pos=eye.tolist(), quat=_quat_from_R(Rcam).tolist(), fovy=FOVY_DEG)
     del cam
-    cam_right, cam_up, cam_fwd = Rcam[:, 0], Rcam[:, 1], -Rcam[:, 2]
+    cam_right, cam_fwd = Rcam[:, 0], -Rcam[:, 2]
     info.update(camera_eye=eye.tolist(), azimuth_deg=float(az), elevation_deg=float(el), distance=float(dist))
 
     # --- room -----------------------------------------------------------------------------

@@ -2,52 +2,16 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 
 import numpy as np
 
+from kinograph.io.demo import Camera
 from kinograph.kinematics import se3
 
 
-@dataclass(frozen=True)
-class Intrinsics:
-    """Pinhole intrinsics in pixels (OpenCV convention: pixel centres at integer coordinates)."""
-
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    width: int
-    height: int
-
-    @classmethod
-    def of(cls, camera) -> "Intrinsics":
-        """Intrinsics from a :class:`kinograph.io.demo.Camera` (or anything with fx, fy, cx, cy,
-        width, height attributes, or a 3×3 ``K`` plus width/height)."""
-        if isinstance(camera, Intrinsics):
-            return camera
-        if all(hasattr(camera, a) for a in ("fx", "fy", "cx", "cy")):
-            fx, fy, cx, cy = (float(getattr(camera, a)) for a in ("fx", "fy", "cx", "cy"))
-        else:
-            K = np.asarray(getattr(camera, "K"), dtype=float)
-            fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-        return cls(fx, fy, cx, cy, int(camera.width), int(camera.height))
-
-    @property
-    def K(self) -> np.ndarray:
-        return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1.0]])
-
-    def project(self, X: np.ndarray) -> np.ndarray:
-        """(n, 3) camera-frame points (m) -> (n, 2) pixels."""
-        X = np.asarray(X, dtype=float)
-        z = X[:, 2]
-        return np.stack([self.fx * X[:, 0] / z + self.cx, self.fy * X[:, 1] / z + self.cy], axis=1)
-
-    def backproject(self, uv: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """(n, 2) pixels and (n,) depths (m, along the optical axis) -> (n, 3) points (m)."""
-        uv = np.asarray(uv, dtype=float)
-        z = np.asarray(z, dtype=float)
-        return np.stack([(uv[:, 0] - self.cx) * z / self.fx, (uv[:, 1] - self.cy) * z / self.fy, z], axis=1)
+# The pinhole model is the demonstration's camera (fx, fy, cx, cy, width, height, K, project,
+# backproject), defined once in kinograph.io.demo.
+Intrinsics = Camera
 
 
 _OFF3 = np.array([(dy, dx) for dy in range(-1, 2) for dx in range(-1, 2)])
@@ -115,7 +79,7 @@ def lift(
             keep &= sd.max(axis=1) <= edge_threshold + edge_relative * z
         ok[idx] = keep
         sel = idx[keep]
-        X[sel] = intr.backproject(uv[sel], z[keep])
+        X[sel] = intr.backproject(uv[sel, 0], uv[sel, 1], z[keep])
     return X, ok
 
 

@@ -120,7 +120,7 @@ def tag_pose(det: TagDetection, depth: np.ndarray | None, intr: Intrinsics, size
             if len(z) > 600:
                 step = int(np.ceil(len(z) / 600))
                 u, v, z = u[::step], v[::step], z[::step]
-            X = intr.backproject(np.stack([u, v], axis=1).astype(float), z)
+            X = intr.backproject(u.astype(float), v.astype(float), z)
             n, d, rms = _fit_plane(X)
             rays = np.column_stack([(c[:, 0] - intr.cx) / intr.fx, (c[:, 1] - intr.cy) / intr.fy, np.ones(4)])
             denom = rays @ n
@@ -175,7 +175,7 @@ def track_tags(demo, sizes: dict[int, float] | None = None, progress: Callable[[
     estimate their poses. ``sizes``: known edge lengths by id (e.g. from groundtruth.json), used
     for the PnP fallback and the square's scale. Tags seen in fewer than ``min_frames`` frames
     are dropped (spurious detections)."""
-    intr = Intrinsics.of(demo.camera)
+    intr = demo.camera
     det = make_detector()
     T = demo.n_frames
     pos: dict[int, np.ndarray] = {}

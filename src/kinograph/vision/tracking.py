@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 
 from kinograph.vision.config import VisionConfig
-from kinograph.vision.geometry import Intrinsics, lift
+from kinograph.vision.geometry import lift
 
 
 @dataclass(frozen=True)
@@ -122,7 +122,7 @@ class FeatureTracker:
 
     def __init__(self, camera, config: VisionConfig = VisionConfig()):
         self.cfg = config
-        self.intr = Intrinsics.of(camera)
+        self.intr = camera
         self._detector = _make_detector(config)
         self._prev_pyr = None
         self._cell_of = None
