@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 from typing import Optional
@@ -134,7 +133,6 @@ def demo(
     force: bool = typer.Option(True, "--force/--no-force", help="Replace an earlier demo in --out."),
 ) -> None:
     """The built-in default: render a narrated demonstration, learn it, show it beside the ground truth."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
     from kinograph.errors import InputError
     from kinograph.eval.compare import compare
     from kinograph.sim import simulate

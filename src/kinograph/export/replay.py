@@ -3,7 +3,6 @@ reproduces the observed part poses (the URDF round trip)."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +19,6 @@ def replay_error(urdf_path: str | Path, graph: KinematicGraph, tracks: dict[str,
     pose P(t) is compared with the URDF's forward kinematics, L(t)·L(f0)⁻¹·P(f0), at the graph's
     joint values q(t). Frames where the part is unseen or a q is unknown are skipped.
     """
-    os.environ.setdefault("MUJOCO_GL", "egl")
     import mujoco
 
     model = mujoco.MjModel.from_xml_path(str(urdf_path))
