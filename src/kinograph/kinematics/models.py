@@ -25,7 +25,7 @@ are comparable. Tracks must be in time order for this estimate.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -816,6 +816,3 @@ def fit_all(track: PoseTrack, config: FitConfig = FitConfig(), types=TYPES, fram
     best = min(models.values(), key=lambda m: m.bic)
     return Selection(models, best)
 
-
-def with_params(result: FitResult, **changes) -> FitResult:
-    return replace(result, **changes)
