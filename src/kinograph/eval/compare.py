@@ -5,10 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
+from kinograph.eval.metrics import WORLD, axis_angle_deg, map_parts
 from kinograph.types import KinematicGraph
-from kinograph.vision.evaluate import match_parts
 
 
 @dataclass(frozen=True)
@@ -22,18 +20,10 @@ class JointComparison:
     axis_error_deg: float | None  # angle between axis lines (sign-free), when both are non-rigid
 
 
-def part_mapping(perception, groundtruth, max_translation: float = 0.05) -> dict[str, str]:
-    """learned part → true part (``world`` ↔ ``world``), by motion; poor matches are left out."""
-    mapping = {"world": "world"}
+def part_mapping(perception, groundtruth) -> dict[str, str]:
+    """learned part → true part (``world`` ↔ ``world``), by motion, with the benchmark's thresholds."""
     parts = {p.name: p.track for p in perception.parts}
-    for m in match_parts(parts, groundtruth.parts):
-        if np.isfinite(m.translation_median) and m.translation_median <= max_translation:
-            mapping[m.part] = m.truth
-    return mapping
-
-
-def axis_angle_deg(a, b) -> float:
-    return float(np.degrees(np.arccos(min(1.0, abs(float(np.dot(a, b)) / (np.linalg.norm(a) * np.linalg.norm(b)))))))
+    return {WORLD: WORLD, **map_parts(parts, groundtruth.parts).mapping}
 
 
 def compare(graph: KinematicGraph, perception, groundtruth) -> list[JointComparison]:
