@@ -24,6 +24,9 @@ Given the part tracks (vision, D_v) and the caption's Mentions (language, D_l):
    relative to its neighbour in the tree, which is not known while edges are scored; an edge
    between two named parts therefore takes whichever of the two groups explains it better (lower
    BIC); an edge with one named part takes that part's group; an edge with none keeps its visual BIC.
+   A revolute fit that sweeps less than ``min_revolute_sweep`` (3°) is a straight path seen as an
+   arc of huge radius: its lingual term is the prismatic one, so a verb read as a rotation ("drag"
+   in GloVe) cannot bend a straight push into a revolute joint — vision decides between them.
 4. The assignment with the lowest total combined BIC over its minimum spanning tree (cost
    BIC/2 ≈ −log p) wins; :func:`kinograph.kinematics.spanning_tree` builds the graph.
 
@@ -53,10 +56,14 @@ class FusionConfig:
     """fit: model-fitting settings. p_floor: smallest lingual likelihood used (see module doc).
     background: names of the static part (never a mention target; the vision pipeline and ground
     truth call it ``world``). max_assignments: refuse
-    alignment problems larger than this."""
+    alignment problems larger than this. min_revolute_sweep (rad): a revolute fit that sweeps
+    less than this is a straight line seen as an arc of huge radius — vision cannot tell it from
+    a translation, so the caption may not choose it over prismatic (its lingual term is the
+    prismatic one; "drag the chair" read as a rotation cannot bend a straight path)."""
 
     fit: FitConfig = field(default_factory=FitConfig)
     p_floor: float = 1e-3
+    min_revolute_sweep: float = math.radians(3.0)
     background: tuple[str, ...] = ("world", "background")
     max_assignments: int = 200_000
 
@@ -165,7 +172,7 @@ def group_mentions(mentions: list[Mention], p_floor: float = 1e-3) -> list[NounG
     return out
 
 
-def _edge_options(sel: Selection, group: NounGroup | None) -> tuple[dict[str, float], int]:
+def _edge_options(sel: Selection, group: NounGroup | None, min_sweep: float = 0.0) -> tuple[dict[str, float], int]:
     """Combined BIC by type for one pair given one noun group (None: vision only)."""
     if group is None:
         return {t: m.bic for t, m in sel.models.items()}, 0
@@ -173,17 +180,20 @@ def _edge_options(sel: Selection, group: NounGroup | None) -> tuple[dict[str, fl
     out = {}
     for t, m in sel.models.items():
         n = max(int(m.n), 1)
-        out[t] = m.bic + m.k * (math.log(n + nl) - math.log(n)) - 2.0 * group.lingual.get(t, 0.0)
+        lt = t
+        if t == "revolute" and abs(float(m.range[1]) - float(m.range[0])) < min_sweep:
+            lt = "prismatic"  # a degenerate arc: the caption cannot prefer it to a translation
+        out[t] = m.bic + m.k * (math.log(n + nl) - math.log(n)) - 2.0 * group.lingual.get(lt, 0.0)
     return out, nl
 
 
-def _score_edge(sel: Selection, cands: list[NounGroup]) -> tuple[dict[str, float], NounGroup | None, int]:
+def _score_edge(sel: Selection, cands: list[NounGroup], min_sweep: float = 0.0) -> tuple[dict[str, float], NounGroup | None, int]:
     if not cands:
         b, nl = _edge_options(sel, None)
         return b, None, nl
     best = None
     for g in cands:
-        b, nl = _edge_options(sel, g)
+        b, nl = _edge_options(sel, g, min_sweep)
         v = min(b.values())
         if best is None or v < best[0]:
             best = (v, b, g, nl)
@@ -249,7 +259,7 @@ def fuse(
         scored = {}
         for (a, b), sel in sels.items():
             cands = [g for g in (ass.get(a), ass.get(b)) if g is not None]
-            bic, g, nl = _score_edge(sel, cands)
+            bic, g, nl = _score_edge(sel, cands, config.min_revolute_sweep)
             t = min(bic, key=bic.get)
             scored[(a, b)] = (bic, g, nl, t)
             G.add_edge(a, b, weight=bic[t] / 2.0)

@@ -27,6 +27,9 @@ class VisionConfig:
                         more than ``edge_threshold + edge_relative * z`` metres (depth edges).
       max_jump:         a trajectory is cut where its 3-D point moves more than this (m per
                         frame, + depth noise) — a feature that slid across a depth edge.
+      depth_mean_radius: a feature's depth is the trimmed mean of the raw readings in a
+                        (2r+1)² window (0 = the median of the 5×5-median-filtered image); the mean
+                        of dithered, disparity-quantised readings resolves depth below the step.
       tag_margin:       pixels of dilation around the tag mask inside which features are dropped.
     Clustering
       max_trajectories: number of trajectories sampled for the pairwise affinity (O(N²)).
@@ -41,6 +44,10 @@ class VisionConfig:
       motion_scale, min_weight: a rigid-looking pair counts as full evidence once its relative
                         vector changed by motion_scale metres (it was seen moving); a pair that
                         stayed still counts min_weight (see clustering.py).
+      refine_rounds:    rounds of motion-based merging and re-assignment after the pose tracks
+                        (kinograph.vision.refine; 0 = off).
+      join_fragments:   join parts seen at different times that share one joint
+                        (kinograph.vision.fragments).
     Parts
       min_motion:       a cluster whose pose moves less than this (m at its centroid, and
                         ``min_rotation`` rad) relative to the background is merged into it.
@@ -73,6 +80,7 @@ class VisionConfig:
     edge_threshold: float = 0.02
     edge_relative: float = 0.03
     tag_margin: int = 6
+    depth_mean_radius: int = 0
     max_jump: float = 0.04
     max_trajectories: int = 400
     max_keyframes: int = 120
@@ -80,9 +88,12 @@ class VisionConfig:
     min_common: int = 5
     rigid_tolerance: float = 0.006
     min_cluster_size: int = 6
+    refine_rounds: int = 2
+    join_fragments: bool = True
     static_tolerance: float = 0.015
     motion_scale: float = 0.05
     min_weight: float = 0.1
+    min_part_trajectories: int = 7
     min_motion: float = 0.02
     min_rotation: float = 0.05
     max_residual: float = 0.012

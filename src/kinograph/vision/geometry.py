@@ -33,6 +33,8 @@ def lift(
     edge_threshold: float = 0.02,
     edge_relative: float = 0.02,
     edge_radius: int = 2,
+    raw_depth: np.ndarray | None = None,
+    mean_radius: int = 3,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Lift pixel features to 3-D through a depth image.
 
@@ -44,6 +46,13 @@ def lift(
     on any smooth surface, however slanted, and large across an occluding contour. A feature
     with any second difference above ``edge_threshold + edge_relative * z`` is rejected: it may
     belong to either side, and a KLT window straddling a contour slides along it.
+    ``raw_depth`` (the unfiltered image; ``depth`` is then typically its median-filtered copy):
+    the depth of an accepted feature is replaced by the *trimmed mean* of the raw readings in the
+    (2·``mean_radius``+1)² window that lie within a band of ``depth_band(z)`` around the median.
+    A structured-light sensor quantises depth in disparity (steps of ≈ 2.9 mm·z², 2.6 cm at 3 m)
+    and a median of quantised readings is itself quantised: a still point flips between two
+    levels. The sensor's own noise dithers the readings, so their mean is accurate below the step
+    (and on a slanted plane the mean of a symmetric window is the centre's depth).
     Returns (X (n, 3) float metres, NaN where rejected; ok (n,) bool).
     """
     uv = np.asarray(uv, dtype=float).reshape(-1, 2)
@@ -77,10 +86,35 @@ def lift(
             sd = np.abs(zz[..., 0] + zz[..., 1] - 2.0 * z[:, None])
             sd = np.where(gz.all(axis=2), sd, 0.0)
             keep &= sd.max(axis=1) <= edge_threshold + edge_relative * z
+        if raw_depth is not None and mean_radius > 0 and keep.any():
+            z = z.copy()
+            z[keep] = _window_mean(raw_depth, vi[keep, 0], ui[keep, 0], z[keep], mean_radius, min_depth, max_depth)
         ok[idx] = keep
         sel = idx[keep]
         X[sel] = intr.backproject(uv[sel, 0], uv[sel, 1], z[keep])
     return X, ok
+
+
+def depth_band(z: np.ndarray) -> np.ndarray:
+    """Half-width (m) of the band around a window's median depth whose readings belong to the
+    same surface: ±3σ of a Kinect-class sensor's noise plus one disparity step (≈ 1 cm + 4 mm·z²)."""
+    return 0.01 + 0.004 * np.asarray(z, dtype=float) ** 2
+
+
+def _window_mean(depth: np.ndarray, v: np.ndarray, u: np.ndarray, zmed: np.ndarray, r: int,
+                 min_depth: float, max_depth: float) -> np.ndarray:
+    """Trimmed mean of the valid readings of ``depth`` in the (2r+1)² windows centred at (v, u)
+    that lie within ``depth_band`` of ``zmed``; ``zmed`` where no reading qualifies."""
+    H, W = depth.shape
+    d = np.arange(-r, r + 1)
+    vv = np.clip(v[:, None, None] + d[None, :, None], 0, H - 1)
+    uu = np.clip(u[:, None, None] + d[None, None, :], 0, W - 1)
+    win = depth[vv, uu].reshape(len(v), -1).astype(np.float64)
+    good = np.isfinite(win) & (win >= min_depth) & (win <= max_depth)
+    good &= np.abs(np.where(good, win, 0.0) - zmed[:, None]) <= depth_band(zmed)[:, None]
+    n = good.sum(axis=1)
+    s = np.where(good, win, 0.0).sum(axis=1)
+    return np.where(n > 0, s / np.maximum(n, 1), zmed)
 
 
 def batch_kabsch(P: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

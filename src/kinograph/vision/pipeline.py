@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -22,6 +22,8 @@ from kinograph.types import PoseTrack
 from kinograph.vision.clustering import Clustering, cluster_trajectories
 from kinograph.vision.config import VisionConfig
 from kinograph.vision.poses import ClusterMotion, estimate_motion, estimate_motion_trimmed, relative_motion
+from kinograph.vision.fragments import merge_fragments
+from kinograph.vision.refine import refine_clusters
 from kinograph.vision.tracking import FeatureTracker, Trajectories
 
 WORLD = "world"
@@ -36,7 +38,8 @@ class Part:
     the first frame it is seen) — position (n, 3) m, orientation (n, 4) quaternion relative to
     that first frame, ``valid`` False where unseen; n_trajectories; frames_seen;
     rms: median per-frame rigid-fit residual (m); motion: max displacement of the reference
-    point relative to the background (m); rotation: max rotation (rad).
+    point relative to the background (m); rotation: max rotation (rad); points: (k, 3) its
+    features' positions (camera0) at the first frame it is seen.
     """
 
     name: str
@@ -47,6 +50,7 @@ class Part:
     rms: float
     motion: float
     rotation: float
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False)
 
 
 @dataclass(frozen=True)
@@ -108,6 +112,18 @@ def _motion_track(m: ClusterMotion, name: str, timestamps: np.ndarray | None) ->
             q[k] = -q[k]
         last = q[k]
     return PoseTrack(p, q, timestamps, m.valid.copy(), name, "camera0")
+
+
+def _track_motion(part: "Part") -> ClusterMotion:
+    """A part's pose track as a :class:`ClusterMotion` (reference point = its first position)."""
+    tr = part.track
+    v = tr.valid.copy()
+    q = np.where(v[:, None], tr.orientations, np.array([0.0, 0.0, 0.0, 1.0]))
+    R = se3.quat_to_matrix(q)
+    c = tr.positions[np.flatnonzero(v)[0]] if v.any() else np.zeros(3)
+    t = np.where(v[:, None], tr.positions - np.einsum("nij,j->ni", R, c), 0.0)
+    n = len(v)
+    return ClusterMotion(R, t, v, np.zeros(n, np.int64), np.full(n, part.rms), c, part.n_trajectories, 1.0, part.points)
 
 
 def _extent(m: ClusterMotion) -> tuple[float, float]:
@@ -196,6 +212,10 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
     # reference point moves least; ties -> more trajectories (clusters are sorted by size)
     pool = [c for c in motions if seen[c] >= 0.5 * T] or list(motions)
     bg = min(pool, key=lambda c: (round(ext[c][0], 3), c))
+    if cfg.refine_rounds > 0:
+        labels, motions, rstats = refine_clusters(traj, labels, motions, bg, cfg, rng, cfg.refine_rounds)
+        clus = Clustering(labels, clus.keyframes, clus.sample)
+        timings["refine"] = time.perf_counter() - t2
     base = motions[bg]
     rejected: list[Rejected] = []
     kept: list[tuple[int, ClusterMotion, float, float]] = []
@@ -207,7 +227,9 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
         n_seen = int(rel.valid.sum())
         med_rms = float(np.nanmedian(rel.rms[rel.valid])) if n_seen else float("nan")
         info = {"motion_m": d, "rotation_rad": a, "rms_m": med_rms}
-        if n_seen < max(cfg.min_track_frames, 0.2 * T):
+        if m.n_tracks < cfg.min_part_trajectories:
+            rejected.append(Rejected(c, "few trajectories", m.n_tracks, n_seen, info))
+        elif n_seen < max(cfg.min_track_frames, 0.2 * T):
             rejected.append(Rejected(c, "short-lived", m.n_tracks, n_seen, info))
         elif d < cfg.min_motion and a < cfg.min_rotation:
             rejected.append(Rejected(c, "static", m.n_tracks, n_seen, info))
@@ -215,42 +237,45 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
             rejected.append(Rejected(c, "non-rigid", m.n_tracks, n_seen, info))
         else:
             kept.append((c, rel, d, a))
-    # hand/arm: a cluster that is rigidly attached to another kept cluster for only part of the
-    # time they are both seen (it grasps, moves with it, lets go), and is seen in fewer frames
-    # than that cluster
-    drop: set[int] = set()
-    for c, rel, _, _ in kept:
-        for c2, rel2, _, _ in kept:
-            if c2 == c or c2 in drop:
-                continue
-            frac, n = attached_fraction(rel, rel2, cfg.min_motion)
-            if n >= cfg.min_track_frames and cfg.min_attached_ratio <= frac < 0.98 and rel.valid.sum() < rel2.valid.sum():
-                drop.add(c)
-                rejected.append(Rejected(c, f"attached to cluster {c2} for {frac:.0%} of the time (hand)", rel.n_tracks,
-                                         int(rel.valid.sum()), {"attached_fraction": frac}))
-                break
-    # hand/arm, second rule: a cluster that stays within ``hand_radius`` of a (larger) part
-    # during all of that part's motion without being rigid with it — it holds and moves it
-    for c, rel, _, _ in kept:
-        if c in drop:
-            continue
-        for c2, rel2, _, _ in kept:
-            if c2 == c or c2 in drop or rel.n_tracks > rel2.n_tracks:
-                continue
-            mv2 = moving_frames(rel2)
-            spread, rot, n = follower_spread(rel, rel2)
-            if n >= max(5, 0.6 * int(mv2.sum())) and spread < cfg.hand_radius and rot > cfg.hand_rotation:
-                drop.add(c)
-                rejected.append(Rejected(c, f"follows cluster {c2} loosely while it moves (hand)", rel.n_tracks,
-                                         int(rel.valid.sum()), {"follow_spread_m": spread, "follow_rotation_rad": rot}))
-                break
-    kept = [k for k in kept if k[0] not in drop]
     kept.sort(key=lambda k: -motions[k[0]].n_tracks)
-    parts = []
-    for i, (c, rel, d, a) in enumerate(kept):
-        name = f"part{i + 1}"
-        parts.append(Part(name, c, _motion_track(rel, name, timestamps), rel.n_tracks, int(rel.valid.sum()),
-                          float(np.nanmedian(rel.rms[rel.valid])), d, a))
+    parts = [Part(f"part{i + 1}", c, _motion_track(rel, f"part{i + 1}", timestamps), rel.n_tracks, int(rel.valid.sum()),
+                  float(np.nanmedian(rel.rms[rel.valid])), d, a, rel.points) for i, (c, rel, d, a) in enumerate(kept)]
+    # fragments of one part seen at different times become one part (before the hand rules,
+    # which compare a candidate with the parts it moves beside)
+    if cfg.join_fragments and len(parts) > 1:
+        parts, _ = merge_fragments(parts)
+    pm = {p.name: _track_motion(p) for p in parts}
+    # hand/arm: a part that is rigidly attached to another part for only part of the time they
+    # are both seen (it grasps, moves with it, lets go), and is seen in fewer frames than that part
+    drop: set[str] = set()
+    for p in parts:
+        for p2 in parts:
+            if p2.name == p.name or p2.name in drop:
+                continue
+            frac, n = attached_fraction(pm[p.name], pm[p2.name], cfg.min_motion)
+            if n >= cfg.min_track_frames and cfg.min_attached_ratio <= frac < 0.98 and p.frames_seen < p2.frames_seen:
+                drop.add(p.name)
+                rejected.append(Rejected(p.cluster, f"attached to cluster {p2.cluster} for {frac:.0%} of the time (hand)",
+                                         p.n_trajectories, p.frames_seen, {"attached_fraction": frac}))
+                break
+    # hand/arm, second rule: a part that stays within ``hand_radius`` of a (larger) part during
+    # all of that part's motion without being rigid with it — it holds and moves it
+    for p in parts:
+        if p.name in drop:
+            continue
+        for p2 in parts:
+            if p2.name == p.name or p2.name in drop or p.n_trajectories > p2.n_trajectories:
+                continue
+            mv2 = moving_frames(pm[p2.name])
+            spread, rot, n = follower_spread(pm[p.name], pm[p2.name])
+            if n >= max(5, 0.6 * int(mv2.sum())) and spread < cfg.hand_radius and rot > cfg.hand_rotation:
+                drop.add(p.name)
+                rejected.append(Rejected(p.cluster, f"follows cluster {p2.cluster} loosely while it moves (hand)",
+                                         p.n_trajectories, p.frames_seen, {"follow_spread_m": spread, "follow_rotation_rad": rot}))
+                break
+    parts = [p for p in parts if p.name not in drop]
+    parts.sort(key=lambda p: -p.n_trajectories)
+    parts = [replace(p, name=f"part{i + 1}", track=replace(p.track, name=f"part{i + 1}")) for i, p in enumerate(parts)]
     timings["select"] = time.perf_counter() - t2
     return parts, base, bg, rejected, clus, timings
 

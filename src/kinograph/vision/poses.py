@@ -10,7 +10,7 @@ refitted (one alternation of a small bundle adjustment).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -27,7 +27,8 @@ class ClusterMotion:
     R: (n_frames, 3, 3); t: (n_frames, 3) metres; valid: (n_frames,) bool;
     n_inliers: (n_frames,) int; rms: (n_frames,) metres, RMS residual of the inliers (NaN if invalid);
     centroid: (3,) metres, the mean canonical feature position (the part's reference point);
-    n_tracks: trajectories in the cluster; inlier_fraction: mean over valid frames.
+    n_tracks: trajectories in the cluster; inlier_fraction: mean over valid frames;
+    points: (k, 3) the canonical feature positions (camera frame, at the reference frame).
     """
 
     R: np.ndarray
@@ -38,6 +39,7 @@ class ClusterMotion:
     centroid: np.ndarray
     n_tracks: int
     inlier_fraction: float
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     def centroid_track(self) -> tuple[np.ndarray, np.ndarray]:
         """Position (n, 3) of the centroid and orientation quaternions (n, 4) (identity at the
@@ -264,7 +266,7 @@ def estimate_motion(
     t[~valid] = 0.0
     rms[~valid] = np.nan
     frac = float(np.mean(n_inl[valid] / np.maximum(obs[valid], 1))) if valid.any() else 0.0
-    return ClusterMotion(R, t, valid, n_inl, rms, centroid, n_member, frac)
+    return ClusterMotion(R, t, valid, n_inl, rms, centroid, n_member, frac, canon)
 
 
 def track_residuals(traj: Trajectories, member: np.ndarray, motion: ClusterMotion) -> np.ndarray:
@@ -318,4 +320,5 @@ def relative_motion(m: ClusterMotion, base: ClusterMotion) -> ClusterMotion:
     v = m.valid & base.valid
     R[~v] = np.eye(3)
     t[~v] = 0.0
-    return ClusterMotion(R, t, v, m.n_inliers, np.where(v, m.rms, np.nan), m.centroid, m.n_tracks, m.inlier_fraction)
+    return ClusterMotion(R, t, v, m.n_inliers, np.where(v, m.rms, np.nan), m.centroid, m.n_tracks, m.inlier_fraction,
+                         m.points)

@@ -178,7 +178,8 @@ class FeatureTracker:
         # 5×5 median: Kinect-class depth has σ ≈ 1–2 cm per pixel at 3 m
         dz = cv2.medianBlur(np.ascontiguousarray(depth, dtype=np.float32), 5)
         X, ok = lift(self._pts, dz, self.intr, cfg.min_depth, cfg.max_depth, cfg.edge_threshold, cfg.edge_relative,
-                     cfg.klt_window // 2)
+                     cfg.klt_window // 2, raw_depth=depth if cfg.depth_mean_radius > 0 else None,
+                     mean_radius=cfg.depth_mean_radius)
         self.stats["lift_rejected"] += int((~ok).sum())
         # 4. a 3-D jump (the feature slid over a depth edge, or KLT latched onto an occluding
         #    contour) ends the trajectory: the feature continues under a new id

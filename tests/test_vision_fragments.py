@@ -1,0 +1,119 @@
+"""Joining a part's fragments seen at different times (kinograph.vision.fragments), the
+trimmed-mean depth of a feature (kinograph.vision.geometry.lift) and the degenerate-arc rule of
+the fusion (a straight path read as a rotation)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from kinograph.fusion import fuse
+from kinograph.kinematics import FitConfig, fit_pairs, se3
+from kinograph.language import ground_caption
+from kinograph.types import PoseTrack
+from kinograph.vision.fragments import merge_fragments
+from kinograph.vision.geometry import lift
+from kinograph.vision.pipeline import Part
+from kinograph.io.demo import Camera
+
+T = 200
+AXIS = np.array([0.0, -1.0, 0.0])
+ORIGIN = np.array([0.3, 0.0, 2.5])
+
+
+def _door_points(rng, k=30):
+    """Features on a 0.8 m × 1.6 m panel hinged on the vertical line through ORIGIN (angle 0)."""
+    u = rng.uniform(0.1, 0.8, k)
+    h = rng.uniform(-0.8, 0.8, k)
+    return ORIGIN + np.c_[-u, h, np.zeros(k)]
+
+
+def _rot(deg):
+    th = np.radians(deg)
+    return np.r_[AXIS * np.sin(th / 2), np.cos(th / 2)]
+
+
+def _fragment(name, pts0, q_deg, frames, rng, noise=0.003):
+    """A part seen on ``frames`` only; pose identity at its first frame (the pipeline's convention)."""
+    valid = np.zeros(T, bool)
+    valid[frames] = True
+    f0 = frames[0]
+    R0 = se3.quat_to_matrix(_rot(q_deg[f0]))
+    base = (pts0 - ORIGIN) @ R0.T + ORIGIN  # the features at the fragment's first frame
+    c = base.mean(axis=0)
+    P = np.zeros((T, 3))
+    Q = np.tile([0.0, 0.0, 0.0, 1.0], (T, 1))
+    for f in frames:
+        qr = _rot(q_deg[f] - q_deg[f0])
+        R = se3.quat_to_matrix(qr)
+        P[f] = (c - ORIGIN) @ R.T + ORIGIN + rng.normal(0, noise, 3)
+        Q[f] = qr
+    track = PoseTrack(P, Q, np.arange(T) / 30.0, valid, name, "camera0")
+    return Part(name, 0, track, len(pts0), int(valid.sum()), 0.002, 0.3, 0.5, base + rng.normal(0, noise, base.shape))
+
+
+def _profile():
+    s = np.linspace(0, 1, T)
+    return 80.0 * np.sin(np.pi * s) ** 2  # opens to 80° and closes again
+
+
+def test_two_time_disjoint_fragments_of_a_door_become_one_part():
+    rng = np.random.default_rng(0)
+    q = _profile()
+    pts = _door_points(rng)
+    a = _fragment("part1", pts[:15], q, np.arange(5, 70), rng)
+    b = _fragment("part2", pts[15:], q, np.arange(130, 195), rng)
+    parts, joins = merge_fragments([a, b], FitConfig())
+    assert len(parts) == 1 and len(joins) == 1
+    assert parts[0].name == "part1"
+
+
+def test_fragments_that_overlap_in_time_or_sit_elsewhere_stay_apart():
+    rng = np.random.default_rng(1)
+    q = _profile()
+    pts = _door_points(rng)
+    a = _fragment("part1", pts[:15], q, np.arange(5, 120), rng)
+    b = _fragment("part2", pts[15:], q, np.arange(60, 195), rng)  # seen together for 60 frames
+    assert len(merge_fragments([a, b], FitConfig())[0]) == 2
+    # a second panel on the same hinge line but 2 m higher (a fridge above a freezer)
+    c = _fragment("part2", pts[15:] + np.array([0.0, -2.0, 0.0]), q, np.arange(130, 195), rng)
+    c = replace(c, track=replace(c.track, positions=c.track.positions + np.where(c.track.valid[:, None], [0.0, -2.0, 0.0], 0.0)))
+    assert len(merge_fragments([a, c], FitConfig())[0]) == 2
+
+
+def test_trimmed_mean_depth_resolves_disparity_quantisation():
+    """A fronto-parallel plane between two disparity steps: the median of the quantised readings
+    sits on a step, the trimmed mean of the dithered readings finds the true depth."""
+    rng = np.random.default_rng(0)
+    H, W = 60, 80
+    cam = Camera(500.0, 500.0, W / 2, H / 2, W, H)
+    z_true = 3.0 + 0.009  # about a third of the 2.6 cm step at 3 m
+    step = z_true**2 / (580.0 * 0.075 * 8.0)
+    raw = z_true + rng.normal(0, 0.014, (H, W))  # Kinect-class σ at 3 m, before quantisation
+    raw = np.round(raw / step) * step
+    uv = np.array([[40.0, 30.0], [20.0, 15.0], [60.0, 45.0]])
+    import cv2
+
+    med = cv2.medianBlur(raw.astype(np.float32), 5)
+    X_med, ok1 = lift(uv, med, cam, edge_threshold=0.2)
+    X_mean, ok2 = lift(uv, med, cam, edge_threshold=0.2, raw_depth=raw.astype(np.float32), mean_radius=3)
+    assert ok1.all() and ok2.all()
+    err_med = np.abs(X_med[:, 2] - z_true).max()
+    err_mean = np.abs(X_mean[:, 2] - z_true).max()
+    assert err_mean < 0.008 and err_mean < 0.7 * err_med, (err_mean, err_med)
+
+
+def test_caption_cannot_bend_a_straight_path():
+    """'drag' read as a rotation must not turn a straight push into a revolute joint of huge
+    radius that sweeps < 3°."""
+    rng = np.random.default_rng(3)
+    n = 60
+    P = np.array([0.0, 0.3, 1.5]) + np.linspace(0, 0.35, n)[:, None] * np.array([1.0, 0.0, 0.2]) + rng.normal(0, 0.002, (n, 3))
+    tracks = {"world": PoseTrack(np.zeros((n, 3)), np.tile([0, 0, 0, 1.0], (n, 1)), name="world"),
+              "part1": PoseTrack(P, np.tile([0, 0, 0, 1.0], (n, 1)), name="part1")}
+    sels = fit_pairs(tracks, FitConfig())
+    assert sels[("world", "part1")].best.type == "prismatic"
+    res = fuse(tracks, ground_caption("The chair rotates."), selections=sels)
+    j = next(j for j in res.graph.joints if "part1" in (j.parent, j.child))
+    assert j.type == "prismatic"
