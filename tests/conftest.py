@@ -4,6 +4,11 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest
+from hypothesis import settings
+
+# reproducible property tests: the same examples on every run and machine (no example database)
+settings.register_profile("kinograph", derandomize=True, database=None)
+settings.load_profile("kinograph")
 
 
 @pytest.fixture

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from kinograph.errors import InputError, KinographError
@@ -269,6 +269,7 @@ _WORDS = ["the", "a", "door", "drawer", "lid", "wheel", "man", "she", "it", "and
 
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.sampled_from(_WORDS), min_size=1, max_size=14) | st.text(min_size=1, max_size=60))
+@example(["rotates", "the", "them"])  # the tagger calls "them" a noun after "the"
 def test_parser_never_crashes_and_never_returns_agents(words):
     text = " ".join(words) if isinstance(words, list) else words
     if not text.strip():

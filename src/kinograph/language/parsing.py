@@ -235,7 +235,9 @@ class _Analysis:
             return None, True
         if low in _RESULT_WORDS:
             return None, False
-        if low in self.wl.resolvable_pronouns and (t.pos_ == "PRON" or t.tag_ in ("PRP", "PRP$", "DT")):
+        # personal pronouns are pronouns even when the tagger calls them nouns ("rotates the them")
+        if low in self.wl.resolvable_pronouns and (t.pos_ == "PRON" or t.tag_ in ("PRP", "PRP$", "DT")
+                                                   or low in ("it", "its", "they", "them", "their")):
             a = self._antecedent(t)
             return a, a is None and low in ("they", "them")
         if t.pos_ == "PRON":
