@@ -25,8 +25,18 @@ def door(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def chair(tmp_path_factory):
-    """The office chair: seat swivels on the base (revolute), backrest reclines on the seat (revolute)."""
+    """The office chair: seat swivels on the base (revolute), backrest reclines on the seat (revolute).
+    The scene of ``kinograph demo`` (the paper preset's office_chair_02)."""
+    from kinograph.cli.learn import DEMO_SEED
+
     out = tmp_path_factory.mktemp("chair") / "demo"
+    simulate("office_chair", out, seed=DEMO_SEED, width=W, height=H)
+    return Demo.open(out)
+
+
+@pytest.fixture(scope="module")
+def chair_seed0(tmp_path_factory):
+    out = tmp_path_factory.mktemp("chair0") / "demo"
     simulate("office_chair", out, seed=0, width=W, height=H)
     return Demo.open(out)
 
@@ -47,6 +57,16 @@ def test_two_part_object_with_caption_finds_both_joints(chair):
     assert [(c.truth_parent, c.truth_child) for c in comp] == [("world", "seat"), ("seat", "backrest")]
     assert [c.learned_type for c in comp] == ["revolute", "revolute"], comp
     assert all(c.axis_error_deg < 5.0 for c in comp), comp
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "known limit: the backrest's features are tracked only in frames 0-74, while the seat is still "
+    "(the seat swivels in 100-140), so world and seat explain the backrest equally (BIC 5 apart) "
+    "and the spanning tree hangs it on the world"))
+def test_office_chair_seed0_backrest_parent_is_not_observable(chair_seed0):
+    res = learn(chair_seed0, chair_seed0.captions[0])
+    comp = compare(res.graph, res.perception, chair_seed0.groundtruth)
+    assert [c.learned_type for c in comp] == ["revolute", "revolute"], comp
 
 
 def test_learn_cli_writes_outputs_and_urdf_round_trip(door, tmp_path, cli):

@@ -121,11 +121,17 @@ def learn(
     run_learn(demo, caption, captions_file, language, backend, out, force, make_console())
 
 
+# The demo's scene: the paper preset's office_chair_02 (`kinograph dataset --preset paper`). On the
+# office chair of seed 0 the backrest is tracked only while the seat is still, so whether it hangs
+# on the seat or on the floor is not observable (see tests/test_learn.py and docs/vision.md).
+DEMO_SEED = 194365079
+
+
 @app.command()
 def demo(
     object: str = typer.Option("office_chair", "--object", help="Built-in object to render (see `kinograph simulate --help`)."),
     out: Path = typer.Option(Path("kinograph-demo"), "--out", help="Where the demo and the learned model go."),
-    seed: int = typer.Option(0, help="Seed of the rendered scene."),
+    seed: int = typer.Option(DEMO_SEED, help="Seed of the rendered scene (default: the paper preset's office_chair_02)."),
     width: int = typer.Option(640, help="Image width."),
     height: int = typer.Option(480, help="Image height."),
     frames: Optional[int] = typer.Option(None, help="Number of frames (default: the object's natural motion)."),

@@ -51,6 +51,10 @@ class VisionConfig:
     Parts
       min_motion:       a cluster whose pose moves less than this (m at its centroid, and
                         ``min_rotation`` rad) relative to the background is merged into it.
+      min_part_trajectories: clusters with fewer (trimmed) trajectories are not parts.
+      max_joint_ratio:  a part whose best 1-DOF joint (to the static scene or another part) leaves
+                        a position error above this many times its own frame-to-frame pose
+                        noise moves freely (an arm segment) and is rejected (0 = off).
       max_residual:     clusters whose median per-frame rigid-fit RMS exceeds it (m) are non-rigid
                         (the hand/arm) and rejected.
       min_attached_ratio, hand_radius (m), hand_rotation (rad): hand/arm rejection rules, see
@@ -80,7 +84,7 @@ class VisionConfig:
     edge_threshold: float = 0.02
     edge_relative: float = 0.03
     tag_margin: int = 6
-    depth_mean_radius: int = 0
+    depth_mean_radius: int = 3
     max_jump: float = 0.04
     max_trajectories: int = 400
     max_keyframes: int = 120
@@ -94,6 +98,7 @@ class VisionConfig:
     motion_scale: float = 0.05
     min_weight: float = 0.1
     min_part_trajectories: int = 7
+    max_joint_ratio: float = 8.0
     min_motion: float = 0.02
     min_rotation: float = 0.05
     max_residual: float = 0.012

@@ -45,10 +45,10 @@ class FragmentConfig:
     (experimental: with a few dozen features the offset is off by ~10° on the simulated door, so
     by default the better determined fragment's track is kept and the other is dropped)."""
 
-    max_angle: float = np.radians(10.0)
+    max_angle: float = np.radians(15.0)
     max_overlap: float = 0.2
     min_shared: float = 0.3
-    max_spread: float = 0.04
+    max_spread: float = 0.06
     chain: bool = False
 
 

@@ -126,6 +126,44 @@ def _track_motion(part: "Part") -> ClusterMotion:
     return ClusterMotion(R, t, v, np.zeros(n, np.int64), np.full(n, part.rms), c, part.n_trajectories, 1.0, part.points)
 
 
+def pose_jitter(track: PoseTrack) -> float:
+    """Robust frame-to-frame position noise (m) of a track: the MAD of its second differences
+    over runs of three consecutive valid frames, divided by √6 (a smooth motion's second
+    difference is ≈ 0 at video rate; what remains is noise). NaN with fewer than 5 such runs."""
+    v = track.valid
+    ok = v[:-2] & v[1:-1] & v[2:]
+    idx = np.flatnonzero(ok)
+    if len(idx) < 5:
+        return float("nan")
+    P = track.positions
+    d2 = P[idx] - 2.0 * P[idx + 1] + P[idx + 2]
+    s = 1.4826 * np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) / np.sqrt(6.0)
+    return float(np.linalg.norm(s))
+
+
+def joint_ratio(part: "Part", parts: list["Part"], min_common: int = 20) -> float:
+    """How well the best 1-DOF joint explains a part: min over the static scene and the other
+    parts (sharing ≥ ``min_common`` frames and at least half of the part's own) of the best model's position error divided by the
+    relative track's :func:`pose_jitter`. ≈ 1–3 for a jointed part, ≫ 1 for a free body."""
+    from kinograph.kinematics.models import FitConfig, fit_all
+
+    best = float("inf")
+    cands = [part.track] + [part.track.relative_to(q.track) for q in parts if q.name != part.name]
+    need = max(min_common, 0.5 * part.track.valid.sum())  # a joint explains most of its life
+    for tr in cands:
+        if tr.valid.sum() < need:
+            continue
+        j = pose_jitter(tr)
+        if not np.isfinite(j) or j <= 0:
+            continue
+        try:
+            fit = fit_all(tr, FitConfig()).best
+        except Exception:  # noqa: BLE001 - a degenerate track cannot vouch for a joint
+            continue
+        best = min(best, float(fit.pos_error) / max(j, 1e-4))
+    return best if np.isfinite(best) else 0.0
+
+
 def _extent(m: ClusterMotion) -> tuple[float, float]:
     """Max displacement (m) of the cluster's reference point and max rotation (rad) over valid frames."""
     if not m.valid.any():
@@ -244,6 +282,18 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
     # which compare a candidate with the parts it moves beside)
     if cfg.join_fragments and len(parts) > 1:
         parts, _ = merge_fragments(parts)
+    # a part must be articulated: some 1-DOF joint (to the static scene or to another part)
+    # explains its motion to about its own pose noise; a free 6-DOF body (an arm segment) is not
+    if cfg.max_joint_ratio > 0 and parts:
+        keep = []
+        for p in parts:
+            ratio = joint_ratio(p, parts)
+            if ratio > cfg.max_joint_ratio:
+                rejected.append(Rejected(p.cluster, "no 1-DOF joint explains its motion (free body: hand/arm)",
+                                         p.n_trajectories, p.frames_seen, {"joint_residual_ratio": ratio}))
+            else:
+                keep.append(p)
+        parts = keep
     pm = {p.name: _track_motion(p) for p in parts}
     # hand/arm: a part that is rigidly attached to another part for only part of the time they
     # are both seen (it grasps, moves with it, lets go), and is seen in fewer frames than that part
