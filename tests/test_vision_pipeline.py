@@ -107,6 +107,24 @@ def test_apriltag_pose_from_corners_and_depth_plane():
     assert q is not None and q.method == "pnp" and np.linalg.norm(q.position - t) < 0.01
 
 
+def test_tag_finder_follows_a_moving_tag_in_windows():
+    """Between full passes the finder only searches windows around followed tags; on a tag sliding
+    across the image it finds exactly what full-frame detection finds, at the same corners."""
+    from kinograph.vision.tags import TagFinder
+
+    img = S.apriltag_image(7, 120, 20)
+    rot = np.diag([1.0, -1.0, -1.0])
+    scene = S.Scene([S.Patch("wall", (4, 3), lambda f: (np.eye(3), np.array([0, 0, 2.0])), 1, "world"),
+                     S.Patch("tag", (0.2, 0.2), lambda f: (rot, np.array([-0.3 + 0.03 * f, 0.0, 1.2])), 0, "tag", img)], INTR)
+    finder = TagFinder(full_every=5)
+    for f in range(12):
+        gray = cv2.cvtColor(scene.render(f)[0], cv2.COLOR_RGB2GRAY)
+        full = detect_tags(gray)
+        got = finder(gray)
+        assert [d.id for d in got] == [d.id for d in full] == [7]
+        assert np.abs(got[0].corners - full[0].corners).max() < 0.5
+
+
 # ------------------------------------------------------------------------------------ the CLI
 def _write_demo(path, T=50, scene_fn=S.door_scene):
     from kinograph.io.demo import Camera, DemoWriter

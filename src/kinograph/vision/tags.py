@@ -61,6 +61,50 @@ def detect_tags(gray: np.ndarray, detector=None) -> list[TagDetection]:
     return [TagDetection(int(i), np.asarray(c, float).reshape(4, 2)) for i, c in zip(ids.ravel(), corners)]
 
 
+class TagFinder:
+    """Detection-by-tracking over a video: the whole image every ``full_every`` frames, otherwise
+    only windows around the tags seen in the last ``full_every`` frames (their last corner box
+    grown by one tag width and at least ``margin`` px). A tag entering the view is found at the
+    next full pass (≤ ``full_every`` − 1 frames late); a followed tag costs a crop, not the frame."""
+
+    def __init__(self, full_every: int = 10, margin: int = 24, detector=None):
+        self.full_every = max(int(full_every), 1)
+        self.margin = int(margin)
+        self.detector = make_detector() if detector is None else detector
+        self._k = 0
+        self._last: dict[int, tuple[TagDetection, int]] = {}  # id -> (last detection, frames since)
+
+    def __call__(self, gray: np.ndarray) -> list[TagDetection]:
+        if gray.ndim == 3:
+            gray = cv2.cvtColor(gray, cv2.COLOR_RGB2GRAY)
+        full = self._k % self.full_every == 0
+        self._k += 1
+        if full:
+            found = detect_tags(gray, self.detector)
+        else:
+            H, W = gray.shape
+            found = []
+            seen: set[int] = set()
+            for d, _ in self._last.values():
+                if d.id in seen:
+                    continue
+                lo = d.corners.min(axis=0)
+                hi = d.corners.max(axis=0)
+                g = max(float((hi - lo).max()), self.margin)
+                x0, y0 = (int(max(v, 0)) for v in np.floor(lo - g))
+                x1, y1 = int(min(np.ceil(hi[0] + g), W)), int(min(np.ceil(hi[1] + g), H))
+                if x1 - x0 < 16 or y1 - y0 < 16:
+                    continue
+                for e in detect_tags(np.ascontiguousarray(gray[y0:y1, x0:x1]), self.detector):
+                    if e.id not in seen:
+                        seen.add(e.id)
+                        found.append(TagDetection(e.id, e.corners + np.array([x0, y0], float)))
+        ids = {d.id for d in found}
+        self._last = {i: (d, age + 1) for i, (d, age) in self._last.items() if i not in ids and age + 1 < self.full_every}
+        self._last.update({d.id: (d, 0) for d in found})
+        return found
+
+
 def tag_mask(shape: tuple[int, int], detections: list[TagDetection], margin: int = 4) -> np.ndarray:
     """(H, W) bool mask of the detected tag quads, grown by ``margin`` pixels."""
     m = np.zeros(shape, np.uint8)
@@ -170,20 +214,21 @@ class TagTracks:
 
 
 def track_tags(demo, sizes: dict[int, float] | None = None, progress: Callable[[int, int], None] | None = None,
-               min_frames: int = 3) -> TagTracks:
+               min_frames: int = 3, full_every: int = 10) -> TagTracks:
     """Detect tags in every frame of ``demo`` (a :class:`kinograph.io.demo.Demo`, streamed) and
     estimate their poses. ``sizes``: known edge lengths by id (e.g. from groundtruth.json), used
     for the PnP fallback and the square's scale. Tags seen in fewer than ``min_frames`` frames
-    are dropped (spurious detections)."""
+    are dropped (spurious detections). Detection is :class:`TagFinder` (the whole image every
+    ``full_every`` frames, windows around the followed tags in between; 1 = every frame in full)."""
     intr = demo.camera
-    det = make_detector()
+    find = TagFinder(full_every)
     T = demo.n_frames
     pos: dict[int, np.ndarray] = {}
     ori: dict[int, np.ndarray] = {}
     sizes = sizes or {}
     for f in demo.frames():
         gray = cv2.cvtColor(f.rgb, cv2.COLOR_RGB2GRAY)
-        for d in detect_tags(gray, det):
+        for d in find(gray):
             p = tag_pose(d, f.depth, intr, sizes.get(d.id))
             if p is None:
                 continue
