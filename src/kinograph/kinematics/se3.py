@@ -129,9 +129,14 @@ def from_matrix(T: np.ndarray):
     return T[..., :3, 3].copy(), matrix_to_quat(T[..., :3, :3])
 
 
-def kabsch(P: np.ndarray, Q: np.ndarray, weights: np.ndarray | None = None):
+def kabsch(P: np.ndarray, Q: np.ndarray, weights: np.ndarray | None = None,
+           prior: np.ndarray | None = None, prior_radius: float = 0.0):
     """Least-squares rigid transform with Q ≈ R @ P + t for point sets P, Q of shape (m, 3).
 
+    ``prior`` (3, 3) with ``prior_radius`` r > 0: as if an isotropic cloud of points with spread r
+    (per axis, metres), as heavy as the data, also moved by the rotation ``prior`` — a rotation
+    about an axis the data cannot observe (collinear points) stays at the prior's, while the
+    rotation of a cloud spread much wider than r is unaffected (bias ∝ (r / spread)²).
     Returns (R, t). Reflections are excluded (det R = +1).
     """
     P = np.asarray(P, dtype=float)
@@ -141,6 +146,8 @@ def kabsch(P: np.ndarray, Q: np.ndarray, weights: np.ndarray | None = None):
     cp = w @ P
     cq = w @ Q
     H = (P - cp).T @ ((Q - cq) * w[:, None])
+    if prior is not None and prior_radius > 0:
+        H = H + prior_radius**2 * np.asarray(prior, dtype=float).T
     U, _, Vt = np.linalg.svd(H)
     d = np.sign(np.linalg.det(Vt.T @ U.T))
     D = np.diag([1.0, 1.0, d if d != 0 else 1.0])

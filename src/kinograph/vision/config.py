@@ -65,6 +65,9 @@ class VisionConfig:
                         (after the 5×5 median); scales RANSAC and clustering tolerances.
       max_pose_tracks:  a cluster's pose is estimated from at most this many of its
                         trajectories (a seeded random subset, ∝ length).
+      rotation_prior_radius: (m) each frame's rotation is regularised towards its neighbour's as
+                        if an isotropic cloud of this spread moved with it (0 = off): the rotation
+                        about a line of collinear features (a drawer's handle) is unobservable.
       min_inliers:      a frame's pose is valid only with at least this many inlier features.
     seed: RANSAC and trajectory sampling randomness.
     """
@@ -111,4 +114,5 @@ class VisionConfig:
     depth_sigma0: float = 0.0005
     depth_sigma2: float = 0.0005
     min_inliers: int = 4
+    rotation_prior_radius: float = 0.02
     seed: int = 0

@@ -142,13 +142,16 @@ def ransac_kabsch(
     iterations: int = 40,
     init: tuple[np.ndarray, np.ndarray] | None = None,
     early_accept: float = 0.85,
+    prior_radius: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Robust rigid fit Q ≈ R P + t of (m, 3) correspondences (metres).
 
     Hypotheses: ``init`` (e.g. the previous frame's pose) plus ``iterations`` minimal 3-point
     Kabsch fits, all scored at once; the best inlier set (residual < ``threshold``, a scalar or
-    one value per correspondence) is refitted by least squares twice. Returns (R, t, inlier mask). With fewer than 3 points the mask is
-    all False and (R, t) is ``init`` or the identity.
+    one value per correspondence) is refitted by least squares twice — with ``prior_radius`` > 0
+    regularised towards ``init``'s rotation (see :func:`kinograph.kinematics.se3.kabsch`: the
+    rotation about a line of collinear features is otherwise pure noise). Returns (R, t, inlier
+    mask). With fewer than 3 points the mask is all False and (R, t) is ``init`` or the identity.
     """
     m = len(P)
     R0, t0 = (np.eye(3), np.zeros(3)) if init is None else init
@@ -160,11 +163,11 @@ def ransac_kabsch(
         # skip the random hypotheses (the common case when tracking frame to frame)
         inl = np.linalg.norm(P @ R0.T + t0 - Q, axis=1) < thr
         if inl.sum() >= max(3, early_accept * m):
-            Rb, tb = se3.kabsch(P[inl], Q[inl])
+            Rb, tb = se3.kabsch(P[inl], Q[inl], prior=R0, prior_radius=prior_radius)
             inl2 = np.linalg.norm(P @ Rb.T + tb - Q, axis=1) < thr
             if inl2.sum() >= inl.sum():
                 if inl2.sum() >= 3:
-                    Rb, tb = se3.kabsch(P[inl2], Q[inl2])
+                    Rb, tb = se3.kabsch(P[inl2], Q[inl2], prior=R0, prior_radius=prior_radius)
                     inl2 = np.linalg.norm(P @ Rb.T + tb - Q, axis=1) < thr
                 return Rb, tb, inl2
     Rs = [R0[None]]
@@ -184,7 +187,7 @@ def ransac_kabsch(
     for _ in range(2):
         if inl.sum() < 3:
             break
-        Rb, tb = se3.kabsch(P[inl], Q[inl])
+        Rb, tb = se3.kabsch(P[inl], Q[inl], prior=R0 if init is not None else None, prior_radius=prior_radius)
         r = np.linalg.norm(P @ Rb.T + tb - Q, axis=1)
         inl = r < threshold
     return Rb, tb, inl

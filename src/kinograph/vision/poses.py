@@ -68,10 +68,12 @@ def apply_rows(R: np.ndarray, t: np.ndarray, frames: np.ndarray, X: np.ndarray, 
     return out
 
 
-def _batch_fit(frames: np.ndarray, P: np.ndarray, Q: np.ndarray, w: np.ndarray, T: int):
+def _batch_fit(frames: np.ndarray, P: np.ndarray, Q: np.ndarray, w: np.ndarray, T: int,
+               prior: np.ndarray | None = None, prior_radius: float = 0.0):
     """Weighted Kabsch fit Q ≈ R P + t separately for every frame: rows (m,) with frame index
-    ``frames``, correspondences P, Q (m, 3), weights w (m,). Returns R (T, 3, 3), t (T, 3) and
-    the weight sum per frame (frames without weight get the identity)."""
+    ``frames``, correspondences P, Q (m, 3), weights w (m,); ``prior`` (T, 3, 3) rotations to
+    regularise towards (see :func:`kinograph.kinematics.se3.kabsch`). Returns R (T, 3, 3),
+    t (T, 3) and the weight sum per frame (frames without weight get the identity)."""
     n = np.bincount(frames, weights=w, minlength=T)
     sp = np.zeros((T, 3))
     sq = np.zeros((T, 3))
@@ -84,6 +86,8 @@ def _batch_fit(frames: np.ndarray, P: np.ndarray, Q: np.ndarray, w: np.ndarray, 
         sl = slice(a, a + _CHUNK)
         np.add.at(H, frames[sl], (w[sl, None, None] * P[sl, :, None] * Q[sl, None, :]).reshape(-1, 9))
     H = H.reshape(T, 3, 3) - n[:, None, None] * cp[:, :, None] * cq[:, None, :]
+    if prior is not None and prior_radius > 0:
+        H = H + n[:, None, None] * prior_radius**2 * np.transpose(prior, (0, 2, 1))
     U, _, Vt = np.linalg.svd(H)
     d = np.sign(np.linalg.det(np.einsum("bji,bkj->bik", Vt, U)))
     d = np.where(d == 0, 1.0, d)
@@ -191,7 +195,8 @@ def estimate_motion(
             Q = X[k]
             vf = np.flatnonzero(valid)
             g = int(vf[np.argmin(np.abs(vf - f))])
-            Rf, tf, inl = ransac_kabsch(P, Q, rng, thr_all[a:b][k], cfg.ransac_iterations, init=(R[g], t[g]))
+            Rf, tf, inl = ransac_kabsch(P, Q, rng, thr_all[a:b][k], cfg.ransac_iterations, init=(R[g], t[g]),
+                                        prior_radius=cfg.rotation_prior_radius)
             if inl.sum() < need:
                 tried_at[f] = count[f]
                 continue
@@ -229,7 +234,7 @@ def estimate_motion(
             vf = np.flatnonzero(valid)
             g = int(vf[np.argmin(np.abs(vf - f))])
             Rf, tf, inl = ransac_kabsch(canon[ids[k]], X_all[a:b][k], rng, thr_all[a:b][k], cfg.ransac_iterations,
-                                        init=(R[g], t[g]))
+                                        init=(R[g], t[g]), prior_radius=cfg.rotation_prior_radius)
             if inl.sum() >= need:
                 R[f], t[f] = Rf, tf
                 valid[f] = True
@@ -239,7 +244,7 @@ def estimate_motion(
         for _ in range(2):
             r = np.linalg.norm(apply_rows(R, t, f_rows, Pc) - X_all, axis=1)
             w = (has & valid[f_rows] & (r < thr_all)).astype(float)
-            Rn, tn, nw = _batch_fit(f_rows, Pc, X_all, w, T)
+            Rn, tn, nw = _batch_fit(f_rows, Pc, X_all, w, T, R, cfg.rotation_prior_radius)
             ok = nw >= need
             R[ok], t[ok] = Rn[ok], tn[ok]
             valid &= ok

@@ -1,6 +1,7 @@
-"""Joining a part's fragments seen at different times (kinograph.vision.fragments), the
-trimmed-mean depth of a feature (kinograph.vision.geometry.lift) and the degenerate-arc rule of
-the fusion (a straight path read as a rotation)."""
+"""Refinements of the vision stage and the fusion: joining a part's fragments seen at different
+times (kinograph.vision.fragments), the trimmed-mean depth of a feature
+(kinograph.vision.geometry.lift), the rotation prior of the pose fits (se3.kabsch) and the
+degenerate-arc rule of the fusion (a straight path read as a rotation)."""
 
 from __future__ import annotations
 
@@ -117,3 +118,24 @@ def test_caption_cannot_bend_a_straight_path():
     res = fuse(tracks, ground_caption("The chair rotates."), selections=sels)
     j = next(j for j in res.graph.joints if "part1" in (j.parent, j.child))
     assert j.type == "prismatic"
+
+
+def test_rotation_prior_fixes_the_unobservable_roll_of_collinear_features():
+    """Features along a drawer handle (a line) that only translates: the rotation about the line
+    is pure depth noise for plain Kabsch; with the prior it stays at the prior's. A panel's
+    features (spread 0.8 m) keep their true rotation to a small fraction of a degree."""
+    rng = np.random.default_rng(0)
+    line = np.c_[np.linspace(-0.2, 0.2, 12), np.zeros(12), np.full(12, 1.5)]
+    moved = line + [0.0, 0.0, -0.1] + rng.normal(0, 0.002, line.shape)
+    R0, _ = se3.kabsch(line, moved)
+    R1, _ = se3.kabsch(line, moved, prior=np.eye(3), prior_radius=0.02)
+    ang = lambda R: np.degrees(se3.quat_angle(se3.matrix_to_quat(R), np.array([0.0, 0.0, 0.0, 1.0])))  # noqa: E731
+    assert ang(R0) > 3.0 and ang(R1) < 1.0
+    panel = np.c_[rng.uniform(-0.4, 0.4, 40), rng.uniform(-0.8, 0.8, 40), np.full(40, 2.5)]
+    Rt = se3.quat_to_matrix(np.r_[np.array([0.0, 1.0, 0.0]) * np.sin(np.radians(10)), np.cos(np.radians(10))])
+    obs = panel @ Rt.T + rng.normal(0, 0.002, panel.shape)
+    # the prior is the neighbouring frame's rotation: 1° short of the truth
+    Rp = se3.quat_to_matrix(np.r_[np.array([0.0, 1.0, 0.0]) * np.sin(np.radians(9.5)), np.cos(np.radians(9.5))])
+    R2, _ = se3.kabsch(panel, obs, prior=Rp, prior_radius=0.02)
+    R3, _ = se3.kabsch(panel, obs)
+    assert abs(ang(R2) - ang(R3)) < 0.05, (ang(R2), ang(R3))  # the prior moves it by < 0.05°
