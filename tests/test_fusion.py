@@ -170,3 +170,15 @@ def test_ambiguous_mentions_never_change_vision(seed, deg):
     b = fuse(tracks, [], selections=sels)
     assert [j.type for j in a.graph.joints] == [j.type for j in b.graph.joints]
     assert a.total_bic >= b.total_bic - 1e-6  # only the k log(n + n_l) term may add
+
+
+def test_plural_noun_describes_each_named_part():
+    ms = ground_caption("The top drawer moves. The bottom drawer moves. The drawers slide in and out.")
+    groups = {g.key: g for g in group_mentions(ms)}
+    assert set(groups) == {"top drawer", "bottom drawer"}
+    for g in groups.values():
+        assert "slide" in [m.verb for m in g.mentions]
+        assert g.lingual["revolute"] < 0.0 == g.lingual["prismatic"]
+    # a plural with a single matching part stays a group of its own
+    ms = ground_caption("The top drawer moves. The drawers slide.")
+    assert {g.key for g in group_mentions(ms)} == {"top drawer", "drawers"}

@@ -4,8 +4,9 @@ Given the part tracks (vision, D_v) and the caption's Mentions (language, D_l):
 
 1. **Noun groups.** Mentions are grouped by the part they name: by noun phrase, with a phrase
    merged into a longer one when that is its only extension ("door" -> "fridge door", but
-   "wheel" stays apart from both "front wheel" and "back wheel"). A mention without a noun is a
-   group of its own. A group's lingual log-likelihood per type is the sum over its mentions of
+   "wheel" stays apart from both "front wheel" and "back wheel"). A plural naming several of
+   them ("the drawers slide" after "the top drawer", "the bottom drawer") adds its mentions to
+   each group of that head noun. A mention without a noun is a group of its own. A group's lingual log-likelihood per type is the sum over its mentions of
    log max(p(M), p_floor) (verbs are independent observations), *shifted so that the best moving
    type scores 0*; ``rigid`` scores 0 too. So the lingual term only ever penalises the moving type a
    caption argues against, never rewards rigid (a motion verb is not evidence for "no motion")
@@ -163,6 +164,18 @@ def group_mentions(mentions: list[Mention], p_floor: float = 1e-3) -> list[NounG
     for i, m in enumerate(mentions):
         key = canon[m.noun] if m.noun else f"<{m.verb}#{i}>"
         groups.setdefault(key, []).append(m)
+    # a plural that names several parts ("the drawers slide", after "the top drawer" and "the
+    # bottom drawer") describes each of them: its mentions join every group of that head noun
+    for key in list(groups):
+        ms = groups[key]
+        head = ms[0].head
+        if not head or key.split()[-1] == head or not all(m.head == head for m in ms):
+            continue  # not a plural of its head
+        others = [k for k in groups if k != key and groups[k] and groups[k][0].head == head and k.split()[-1] == head]
+        if len(others) >= 2:
+            for k in others:
+                groups[k] = groups[k] + ms
+            del groups[key]
     out = []
     for key, ms in groups.items():
         ll = {t: sum(math.log(max(float(m.p[t]), p_floor)) for m in ms) for t in MOVING}
