@@ -141,14 +141,22 @@ def pose_jitter(track: PoseTrack) -> float:
     return float(np.linalg.norm(s))
 
 
-def joint_ratio(part: "Part", parts: list["Part"], min_common: int = 20) -> float:
+def _jointed_to(part: "Part", other: "Part", cfg: VisionConfig) -> bool:
+    """Whether a 1-DOF joint to ``other`` explains ``part`` to about its pose noise (a backrest that
+    reclines on a seat it otherwise moves with), as opposed to a hand that grasps and lets go."""
+    if cfg.max_joint_ratio <= 0:
+        return False
+    return joint_ratio(part, [other], include_world=False) <= cfg.max_joint_ratio
+
+
+def joint_ratio(part: "Part", parts: list["Part"], min_common: int = 20, include_world: bool = True) -> float:
     """How well the best 1-DOF joint explains a part: min over the static scene and the other
     parts (sharing ≥ ``min_common`` frames and at least half of the part's own) of the best model's position error divided by the
     relative track's :func:`pose_jitter`. ≈ 1–3 for a jointed part, ≫ 1 for a free body."""
     from kinograph.kinematics.models import FitConfig, fit_all
 
     best = float("inf")
-    cands = [part.track] + [part.track.relative_to(q.track) for q in parts if q.name != part.name]
+    cands = ([part.track] if include_world else []) + [part.track.relative_to(q.track) for q in parts if q.name != part.name]
     need = max(min_common, 0.5 * part.track.valid.sum())  # a joint explains most of its life
     for tr in cands:
         if tr.valid.sum() < need:
@@ -161,7 +169,9 @@ def joint_ratio(part: "Part", parts: list["Part"], min_common: int = 20) -> floa
         except Exception:  # noqa: BLE001 - a degenerate track cannot vouch for a joint
             continue
         best = min(best, float(fit.pos_error) / max(j, 1e-4))
-    return best if np.isfinite(best) else 0.0
+    if not np.isfinite(best):
+        return 0.0 if include_world else float("inf")  # nothing to judge by: no evidence against
+    return best
 
 
 def _extent(m: ClusterMotion) -> tuple[float, float]:
@@ -303,7 +313,8 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
             if p2.name == p.name or p2.name in drop:
                 continue
             frac, n = attached_fraction(pm[p.name], pm[p2.name], cfg.min_motion)
-            if n >= cfg.min_track_frames and cfg.min_attached_ratio <= frac < 0.98 and p.frames_seen < p2.frames_seen:
+            if (n >= cfg.min_track_frames and cfg.min_attached_ratio <= frac < 0.98 and p.frames_seen < p2.frames_seen
+                    and not _jointed_to(p, p2, cfg)):
                 drop.add(p.name)
                 rejected.append(Rejected(p.cluster, f"attached to cluster {p2.cluster} for {frac:.0%} of the time (hand)",
                                          p.n_trajectories, p.frames_seen, {"attached_fraction": frac}))
