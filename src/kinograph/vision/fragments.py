@@ -110,43 +110,42 @@ def _explains(fit, track: PoseTrack, cfg: FragmentConfig) -> bool:
 
 
 def _same_body(sa, pa, ta: PoseTrack, sb, pb, tb: PoseTrack, cfg: FragmentConfig):
-    """(the joint fit used, joint motion (rad or m) from fragment a's first frame to b's) or None.
-
-    The joint is the moving model of whichever fragment is better determined (lower BIC per
-    pose); it must explain the other fragment's motion."""
+    """The joint fit (of whichever fragment is better determined: lower BIC per pose) that
+    explains the other fragment's motion, with both fragments' features in the same place on the
+    body; None if there is none."""
     if len(pa) < 3 or len(pb) < 3:
         return None
     order = sorted([(sa, ta, tb), (sb, tb, ta)], key=lambda x: x[0].best.bic / max(x[1].n_valid, 1))
     for sel, _, other in order:
         fit = sel.best
-        if fit.type not in ("revolute", "prismatic") or not _explains(fit, other, cfg):
-            continue
-        d = _offset(fit, pa, pb, cfg)
-        if d is not None:
-            return fit, d
+        if fit.type in ("revolute", "prismatic") and _explains(fit, other, cfg) and _same_place(fit, pa, pb, cfg):
+            return fit
     return None
 
 
-def _offset(fit, pa: np.ndarray, pb: np.ndarray, cfg: FragmentConfig) -> float | None:
-    """Joint motion from a's first frame to b's, read from the features; None if the two feature
-    sets do not occupy the same place on the body."""
+def _same_place(fit, pa: np.ndarray, pb: np.ndarray, cfg: FragmentConfig) -> bool:
+    """Whether two feature sets overlap in the joint's invariant coordinates: the heights along a
+    hinge, the cross-section orthogonal to a slide."""
+    a = fit.axis / np.linalg.norm(fit.axis)
+    if fit.type == "revolute":
+        return _interval_overlap((pa - fit.origin) @ a, (pb - fit.origin) @ a) >= cfg.min_shared
+    e1, e2 = _basis(a)
+    return _box_overlap(np.c_[pa @ e1, pa @ e2], np.c_[pb @ e1, pb @ e2]) >= cfg.min_shared
+
+
+def _offset(fit, pa: np.ndarray, pb: np.ndarray) -> float:
+    """Joint motion (rad or m) from fragment a's first frame to b's, read from the features: their
+    angle around the axis (or position along the travel), refined by registration — the motion
+    that brings a's features closest to b's (median nearest-neighbour distance), searched ±30°
+    (±15 cm) around that estimate."""
     a = fit.axis / np.linalg.norm(fit.axis)
     if fit.type == "revolute":
         o = fit.origin
-        if _interval_overlap((pa - o) @ a, (pb - o) @ a) < cfg.min_shared:
-            return None
-        start = _angle_offset(a, o, pa, pb)
-        # refine by registration: the rotation about the axis that brings a's features closest to
-        # b's (median nearest-neighbour distance), searched ±30° around the angular estimate
-        grid = start + np.radians(np.arange(-30.0, 30.01, 0.5))
+        grid = _angle_offset(a, o, pa, pb) + np.radians(np.arange(-30.0, 30.01, 0.5))
         cost = [_nn_cost(_rotate_about(pa, a, o, g), pb) for g in grid]
-        return float(grid[int(np.argmin(cost))])
-    e1, e2 = _basis(a)
-    if _box_overlap(np.c_[pa @ e1, pa @ e2], np.c_[pb @ e1, pb @ e2]) < cfg.min_shared:
-        return None
-    start = float(np.median(pb @ a) - np.median(pa @ a))
-    grid = start + np.arange(-0.15, 0.1501, 0.0025)
-    cost = [_nn_cost(pa + g * a, pb) for g in grid]
+    else:
+        grid = float(np.median(pb @ a) - np.median(pa @ a)) + np.arange(-0.15, 0.1501, 0.0025)
+        cost = [_nn_cost(pa + g * a, pb) for g in grid]
     return float(grid[int(np.argmin(cost))])
 
 
@@ -226,10 +225,9 @@ def merge_fragments(parts: list, fit_config=None, config: FragmentConfig = Fragm
                 va, vb = pa.track.valid, pb.track.valid
                 if (va & vb).sum() > config.max_overlap * min(va.sum(), vb.sum()):
                     continue
-                same = _same_body(sel[pa.name], pa.points, pa.track, sel[pb.name], pb.points, pb.track, config)
-                if same is None:
+                fit = _same_body(sel[pa.name], pa.points, pa.track, sel[pb.name], pb.points, pb.track, config)
+                if fit is None:
                     continue
-                fit, delta = same
                 if not config.chain:
                     # keep the better determined fragment (the one whose joint explained the
                     # other): its pose track is exact; the other is not reported twice
@@ -238,6 +236,7 @@ def merge_fragments(parts: list, fit_config=None, config: FragmentConfig = Fragm
                     joins.append((keep.name, drop.name))
                     done = True
                     break
+                delta = _offset(fit, pa.points, pb.points)
                 ca = pa.track.positions[np.flatnonzero(va)[0]]
                 cb = pb.track.positions[np.flatnonzero(vb)[0]]
                 track = _chain(pa.track, pb.track, fit, delta, cb, ca)

@@ -261,7 +261,7 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
     pool = [c for c in motions if seen[c] >= 0.5 * T] or list(motions)
     bg = min(pool, key=lambda c: (round(ext[c][0], 3), c))
     if cfg.refine_rounds > 0:
-        labels, motions, rstats = refine_clusters(traj, labels, motions, bg, cfg, rng, cfg.refine_rounds)
+        labels, motions, _ = refine_clusters(traj, labels, motions, bg, cfg, rng, cfg.refine_rounds)
         clus = Clustering(labels, clus.keyframes, clus.sample)
         timings["refine"] = time.perf_counter() - t2
     base = motions[bg]
