@@ -2,7 +2,9 @@
 
     frames (streamed) -> FeatureTracker -> Trajectories -> cluster_trajectories -> Clustering
       -> estimate_motion per cluster -> background = the least-moving cluster
-      -> part motions relative to the background -> rejection (static, non-rigid, hand, short)
+      -> refine_clusters (motions tested on every trajectory: merge, claim, release)
+      -> part motions relative to the background -> rejection (few, short-lived, static, non-rigid)
+      -> merge_fragments (one part seen at two times) -> free bodies and the hand rejected
       -> Perception (parts as PoseTracks in camera0)
 
 See docs/vision.md for the method and how the hand/arm is rejected.
@@ -151,8 +153,9 @@ def _jointed_to(part: "Part", other: "Part", cfg: VisionConfig) -> bool:
 
 def joint_ratio(part: "Part", parts: list["Part"], min_common: int = 20, include_world: bool = True) -> float:
     """How well the best 1-DOF joint explains a part: min over the static scene and the other
-    parts (sharing ≥ ``min_common`` frames and at least half of the part's own) of the best model's position error divided by the
-    relative track's :func:`pose_jitter`. ≈ 1–3 for a jointed part, ≫ 1 for a free body."""
+    parts (sharing ≥ ``min_common`` frames and at least half of the part's own) of the best
+    model's position error divided by the relative track's :func:`pose_jitter`. ≈ 1–3 for a
+    jointed part, ≫ 1 for a free body."""
     from kinograph.kinematics.models import FitConfig, fit_all
 
     best = float("inf")
