@@ -139,3 +139,34 @@ def test_rotation_prior_fixes_the_unobservable_roll_of_collinear_features():
     R2, _ = se3.kabsch(panel, obs, prior=Rp, prior_radius=0.02)
     R3, _ = se3.kabsch(panel, obs)
     assert abs(ang(R2) - ang(R3)) < 0.05, (ang(R2), ang(R3))  # the prior moves it by < 0.05°
+
+
+def test_motion_refinement_merges_a_split_body_and_claims_its_missed_trajectories():
+    """One drawer sliding 30 cm, its 30 trajectories split over clusters 1 and 2, five more left in
+    the background (cluster 0) by the pairwise clustering; 40 static background trajectories."""
+    from kinograph.vision.config import VisionConfig
+    from kinograph.vision.poses import estimate_motion
+    from kinograph.vision.refine import refine_clusters
+    from kinograph.vision.tracking import Trajectories
+
+    rng = np.random.default_rng(0)
+    T = 60
+    body = rng.uniform([-0.2, -0.1, 1.4], [0.2, 0.1, 1.6], (35, 3))
+    world = rng.uniform([-1.0, -0.8, 2.5], [1.0, 0.8, 3.0], (40, 3))
+    shift = np.linspace(0.0, 0.3, T)
+    frames, tracks, xyz = [], [], []
+    for f in range(T):
+        for i, p in enumerate(body):
+            frames.append(f), tracks.append(i), xyz.append(p + [shift[f], 0.0, 0.0] + rng.normal(0, 0.001, 3))
+        for i, p in enumerate(world):
+            frames.append(f), tracks.append(35 + i), xyz.append(p + rng.normal(0, 0.001, 3))
+    traj = Trajectories(np.array(frames, np.int32), np.array(tracks, np.int32), np.array(xyz, np.float32),
+                        np.zeros((len(xyz), 2), np.float32), T, 75)
+    labels = np.r_[np.ones(15, int), np.full(15, 2), np.zeros(5, int), np.zeros(40, int)]
+    cfg = VisionConfig()
+    motions = {c: estimate_motion(traj, labels == c, cfg) for c in (0, 1, 2)}
+    new, motions2, stats = refine_clusters(traj, labels, motions, 0, cfg)
+    assert stats["merged"] == 1
+    assert len(set(new[:35])) == 1 and new[0] > 0  # the whole drawer, one moving cluster
+    assert (new[35:] == 0).all()  # the background stays the background
+    assert set(motions2) == {0, int(new[0])}
