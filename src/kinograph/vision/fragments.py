@@ -96,16 +96,14 @@ def _explains(fit, track: PoseTrack, cfg: FragmentConfig) -> bool:
         if np.percentile(np.abs(h - np.median(h)), 90) > cfg.max_spread or np.percentile(np.abs(r - np.median(r)), 90) > cfg.max_spread:
             return False
         # the rotation vector's part orthogonal to the axis (rad) stays small
-        w = Q[:, :3] * np.sign(Q[:, 3:4] + 1e-12)
-        ang = 2.0 * np.arctan2(np.linalg.norm(w, axis=1), np.abs(Q[:, 3]))
-        wv = w / np.maximum(np.linalg.norm(w, axis=1, keepdims=True), 1e-12) * ang[:, None]
+        wv = se3.quat_log(Q)
         perp = np.linalg.norm(wv - (wv @ a)[:, None] * a, axis=1)
         if np.percentile(perp, 90) > cfg.max_angle:
             return False
         return True
     d = P - P[0]
     across = d - (d @ a)[:, None] * a
-    ang = 2.0 * np.arctan2(np.linalg.norm(Q[:, :3], axis=1), np.abs(Q[:, 3]))
+    ang = np.linalg.norm(se3.quat_log(Q), axis=1)
     return bool(np.percentile(np.linalg.norm(across, axis=1), 90) <= cfg.max_spread and np.percentile(ang, 90) <= cfg.max_angle)
 
 

@@ -274,21 +274,38 @@ def estimate_motion(
     return ClusterMotion(R, t, valid, n_inl, rms, centroid, n_member, frac, canon)
 
 
+def motion_residuals(traj: Trajectories, motion: ClusterMotion, tracks: np.ndarray, min_obs: int = 5,
+                     pct: float = 80.0) -> tuple[np.ndarray, np.ndarray]:
+    """Residual (m) of each trajectory in ``tracks`` under ``motion`` and the number of its
+    observations in frames where the motion is valid. Residual NaN when fewer than ``min_obs``."""
+    want = np.zeros(traj.n_tracks, dtype=bool)
+    want[tracks] = True
+    rows = np.flatnonzero(want[traj.track] & motion.valid[traj.frame])
+    res = np.full(traj.n_tracks, np.nan)
+    cnt = np.zeros(traj.n_tracks, dtype=np.int64)
+    if not len(rows):
+        return res[tracks], cnt[tracks]
+    loc = apply_rows(motion.R, motion.t, traj.frame[rows], traj.xyz[rows], inverse=True)
+    tid = traj.track[rows]
+    order = np.argsort(tid, kind="stable")
+    tid, loc = tid[order], loc[order]
+    starts = np.searchsorted(tid, np.arange(traj.n_tracks + 1))
+    n = np.diff(starts)
+    cnt[:] = n
+    # per-track median via a sort within groups: small groups, a Python loop over tracks with data
+    for k in np.flatnonzero(n >= min_obs):
+        L = loc[starts[k]:starts[k + 1]]
+        res[k] = np.percentile(np.linalg.norm(L - np.median(L, axis=0), axis=1), pct)
+    return res[tracks], cnt[tracks]
+
+
 def track_residuals(traj: Trajectories, member: np.ndarray, motion: ClusterMotion) -> np.ndarray:
     """(n_tracks,) median residual (m) of each member trajectory under the cluster's motion:
     its positions mapped back to the reference frame should coincide; NaN for non-members or
     trajectories seen in fewer than 2 valid frames."""
-    rows = np.flatnonzero(member[traj.track] & motion.valid[traj.frame])
-    f = traj.frame[rows]
-    loc = apply_rows(motion.R, motion.t, f, traj.xyz[rows], inverse=True)
-    tid = traj.track[rows]
-    order = np.argsort(tid, kind="stable")
-    tid, loc = tid[order], loc[order]
     out = np.full(traj.n_tracks, np.nan)
-    starts = np.searchsorted(tid, np.arange(traj.n_tracks + 1))
-    for k in np.flatnonzero(np.diff(starts) >= 2):
-        L = loc[starts[k]:starts[k + 1]]
-        out[k] = np.median(np.linalg.norm(L - np.median(L, axis=0), axis=1))
+    ids = np.flatnonzero(member)
+    out[ids] = motion_residuals(traj, motion, ids, min_obs=2, pct=50.0)[0]
     return out
 
 

@@ -26,33 +26,8 @@ from __future__ import annotations
 import numpy as np
 
 from kinograph.vision.config import VisionConfig
-from kinograph.vision.poses import ClusterMotion, apply_rows, depth_sigma, estimate_motion_trimmed
+from kinograph.vision.poses import ClusterMotion, depth_sigma, estimate_motion_trimmed, motion_residuals
 from kinograph.vision.tracking import Trajectories
-
-
-def motion_residuals(traj: Trajectories, motion: ClusterMotion, tracks: np.ndarray, min_obs: int = 5,
-                     pct: float = 80.0) -> tuple[np.ndarray, np.ndarray]:
-    """Residual (m) of each trajectory in ``tracks`` under ``motion`` and the number of its
-    observations in frames where the motion is valid. Residual NaN when fewer than ``min_obs``."""
-    want = np.zeros(traj.n_tracks, dtype=bool)
-    want[tracks] = True
-    rows = np.flatnonzero(want[traj.track] & motion.valid[traj.frame])
-    res = np.full(traj.n_tracks, np.nan)
-    cnt = np.zeros(traj.n_tracks, dtype=np.int64)
-    if not len(rows):
-        return res[tracks], cnt[tracks]
-    loc = apply_rows(motion.R, motion.t, traj.frame[rows], traj.xyz[rows], inverse=True)
-    tid = traj.track[rows]
-    order = np.argsort(tid, kind="stable")
-    tid, loc = tid[order], loc[order]
-    starts = np.searchsorted(tid, np.arange(traj.n_tracks + 1))
-    n = np.diff(starts)
-    cnt[:] = n
-    # per-track median via a sort within groups: small groups, a Python loop over tracks with data
-    for k in np.flatnonzero(n >= min_obs):
-        L = loc[starts[k]:starts[k + 1]]
-        res[k] = np.percentile(np.linalg.norm(L - np.median(L, axis=0), axis=1), pct)
-    return res[tracks], cnt[tracks]
 
 
 def _track_depth(traj: Trajectories) -> np.ndarray:
