@@ -139,6 +139,19 @@ def test_more_mentions_than_parts(arc_tracks, arc_sels):
     assert _joint(res, "part1").type == "prismatic" and _joint(res, "part1").evidence == "both"
 
 
+def test_uninformative_noun_cannot_displace_the_caption(arc_tracks, arc_sels):
+    """More named things than parts: the part cannot take the noun whose verb says nothing
+    ("pulls the handle", 0.5/0.5) to escape the one that describes the motion ("the door rotates")."""
+    ms = ground_caption("A person pulls the handle. The door rotates.", DictionaryGrounder(), noun_evidence=False)
+    assert {m.head: m.type for m in ms} == {"handle": "ambiguous", "door": "revolute"}
+    res = fuse(arc_tracks, ms, selections=arc_sels)
+    assert res.assignment == {"door": "part1"}
+    assert _joint(res, "part1").type == "revolute" and _joint(res, "part1").evidence == "language"
+    # with only uninformative nouns left, vision decides as before
+    only = [m for m in ms if m.head == "handle"]
+    assert _joint(fuse(arc_tracks, only, selections=arc_sels), "part1").type == "prismatic"
+
+
 def test_group_mentions_shift_and_merge():
     m = lambda noun, p: Mention(noun, noun.split()[-1] if noun else "", "x", "ambiguous", Likelihood(p, 1 - p))
     groups = {g.key: g for g in group_mentions([m("door", 0.2), m("fridge door", 0.1), m("front wheel", 0.5), m("back wheel", 0.0), m("wheel", 0.9), m("", 1.0)])}

@@ -18,7 +18,10 @@ Given the part tracks (vision, D_v) and the caption's Mentions (language, D_l):
    (itertools.permutations; when there are more groups than parts, every choice of which groups
    to place). ``background`` is never a target: it is the static reference, and a verb describes
    the motion of a moving part relative to it or to another part. Every placeable group *is*
-   placed (otherwise a caption that contradicts vision would simply be left out).
+   placed (otherwise a caption that contradicts vision would simply be left out); with more groups
+   than parts, an assignment placing more *informative* groups (a verb that prefers a type) wins
+   over one that places an uninformative group instead (else "pulls the handle" would let the
+   part escape "the door rotates").
 3. **Combined BIC per edge** (eq. 8): for the pair (i, j) and model M,
    BIC(M) = −2 (log p(D_v | M, θ̂) + log p(D_l | M)) + k log(n_v + n_l), with n_v the visual
    observations of the fit and n_l the mentions applied. A mention describes how its part moves
@@ -28,8 +31,8 @@ Given the part tracks (vision, D_v) and the caption's Mentions (language, D_l):
    A revolute fit that sweeps less than ``min_revolute_sweep`` (3°) is a straight path seen as an
    arc of huge radius: its lingual term is the prismatic one, so a verb read as a rotation ("drag"
    in GloVe) cannot bend a straight push into a revolute joint — vision decides between them.
-4. The assignment with the lowest total combined BIC over its minimum spanning tree (cost
-   BIC/2 ≈ −log p) wins; :func:`kinograph.kinematics.spanning_tree` builds the graph.
+4. Among those, the assignment with the lowest total combined BIC over its minimum spanning tree
+   (cost BIC/2 ≈ −log p) wins; :func:`kinograph.kinematics.spanning_tree` builds the graph.
 
 With no motion verb (no mentions) every cost equals the vision-only cost, so the result is the
 vision-only graph of :func:`kinograph.kinematics.select_structure`.
@@ -278,10 +281,14 @@ def fuse(
             G.add_edge(a, b, weight=bic[t] / 2.0)
         T = nx.minimum_spanning_tree(G, weight="weight")
         total = sum(2.0 * d["weight"] for _, _, d in T.edges(data=True))
-        if best is None or total < best[0] - 1e-9:
-            best = (total, ass, scored)
+        # more groups than parts: an assignment that leaves an informative group out for an
+        # uninformative one ("pulls the handle" 0.5/0.5 instead of "the door rotates") would
+        # escape the caption — place as many informative groups as possible, then lowest BIC
+        key = (-sum(g.informative for g in ass.values()), total)
+        if best is None or key[0] < best[3][0] or (key[0] == best[3][0] and total < best[0] - 1e-9):
+            best = (total, ass, scored, key)
     assert best is not None
-    total, ass, scored = best
+    total, ass, scored, _ = best
 
     edges: dict[tuple[str, str], tuple[Any, float, str]] = {}
     scores: dict[tuple[str, str], tuple[dict[str, float], dict[str, float]]] = {}
