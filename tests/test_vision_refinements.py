@@ -170,3 +170,69 @@ def test_motion_refinement_merges_a_split_body_and_claims_its_missed_trajectorie
     assert len(set(new[:35])) == 1 and new[0] > 0  # the whole drawer, one moving cluster
     assert (new[35:] == 0).all()  # the background stays the background
     assert set(motions2) == {0, int(new[0])}
+
+
+def test_free_body_split_keeps_the_door_and_drops_the_hand_mixed_into_it():
+    """A door swings 1 rad about a vertical hinge; its features are short-lived (40 trajectories of
+    15 frames, seen while it moves). A hand (12 trajectories) reaches in, holds the handle while the
+    door swings (wobbling ~1 cm on it), and pulls away. Pairwise clustering merged them (at 2 m its
+    tolerance is ~1.3 cm); where the hand's features outnumber the door's the cluster's pose follows
+    the hand, so it moves as a free body. The split keeps the door's trajectories as a revolute part."""
+    from kinograph.vision.config import VisionConfig
+    from kinograph.vision.pipeline import Part, _extent, _motion_track, joint_ratio, split_free_body
+    from kinograph.vision.poses import estimate_motion, estimate_motion_trimmed, relative_motion
+    from kinograph.vision.tracking import Trajectories
+
+    rng = np.random.default_rng(3)
+    T = 100
+    hinge = np.array([-0.4, 0.0, 2.0])
+    ang = np.r_[np.zeros(20), np.linspace(0.0, 1.0, 60), np.ones(20)]
+
+    def rot_y(a):
+        c, s = np.cos(a), np.sin(a)
+        return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+
+    n_door, n_hand, n_world = 40, 12, 30
+    door = hinge + rng.uniform([0.05, -0.4, -0.01], [0.6, 0.4, 0.01], (n_door, 3))
+    born = rng.integers(18, 67, n_door)
+    handle = hinge + np.array([0.55, 0.0, -0.08])
+    hand = handle + rng.uniform(-0.06, 0.06, (n_hand, 3)) + [0.0, 0.0, -0.05]
+    world = rng.uniform([-1.0, -0.8, 2.6], [1.0, 0.8, 3.0], (n_world, 3))
+    frames, tracks, xyz = [], [], []
+    for f in range(T):
+        Rf = rot_y(ang[f])
+        for i, p in enumerate(door):
+            if born[i] <= f < born[i] + 15:
+                frames.append(f), tracks.append(i), xyz.append(hinge + Rf @ (p - hinge) + rng.normal(0, 0.001, 3))
+        # the hand: approaches (frames 5-20), wobbles on the handle, leaves (80-95)
+        reach = np.clip((20 - f) / 15.0, 0, 1) * 0.4 + np.clip((f - 80) / 15.0, 0, 1) * 0.4
+        W = rot_y(0.15 * np.sin(f / 6.0))
+        for i, p in enumerate(hand):
+            if 5 <= f < 95:
+                x = hinge + Rf @ (handle - hinge + W @ (p - handle)) + [0.0, 0.0, -reach]
+                frames.append(f), tracks.append(n_door + i), xyz.append(x + rng.normal(0, 0.001, 3))
+        for i, p in enumerate(world):
+            frames.append(f), tracks.append(n_door + n_hand + i), xyz.append(p + rng.normal(0, 0.001, 3))
+    order = np.lexsort((np.array(tracks), np.array(frames)))
+    n = n_door + n_hand + n_world
+    traj = Trajectories(np.array(frames, np.int32)[order], np.array(tracks, np.int32)[order],
+                        np.array(xyz, np.float32)[order], np.zeros((len(xyz), 2), np.float32), T, n)
+    labels = np.r_[np.ones(n_door + n_hand, int), np.zeros(n_world, int)]  # door + hand = cluster 1
+    cfg = VisionConfig()
+    base = estimate_motion(traj, labels == 0, cfg)
+    m, _ = estimate_motion_trimmed(traj, labels == 1, cfg)
+    rel = relative_motion(m, base)
+    d, a = _extent(rel)
+    mixed = Part("part1", 1, _motion_track(rel, "part1", None), rel.n_tracks, int(rel.valid.sum()),
+                 float(np.nanmedian(rel.rms[rel.valid])), d, a, rel.points)
+    assert joint_ratio(mixed, []) > cfg.max_joint_ratio  # the mixture moves as a free body
+    out = split_free_body(traj, labels, mixed, base, [], cfg, np.random.default_rng(0))
+    assert out is not None
+    piece, ratio = out
+    assert ratio <= cfg.max_joint_ratio
+    kept = np.flatnonzero(labels == 1)
+    assert set(kept) <= set(range(n_door)) and len(kept) >= 0.75 * n_door  # door trajectories only
+    world_track = PoseTrack(np.zeros((T, 3)), np.tile([0, 0, 0, 1.0], (T, 1)), name="world")
+    fit = fit_pairs({"world": world_track, "part1": piece.track}, FitConfig())[("world", "part1")].best
+    assert fit.type == "revolute"
+    assert np.degrees(np.arccos(min(1.0, abs(fit.axis @ [0.0, 1.0, 0.0])))) < 3.0

@@ -55,6 +55,8 @@ class VisionConfig:
       max_joint_ratio:  a part whose best 1-DOF joint (to the static scene or another part) leaves
                         a position error above this many times its own frame-to-frame pose
                         noise moves freely (an arm segment) and is rejected (0 = off).
+      split_free_bodies: before rejecting such a part, try to split off the hand mixed into it
+                        (pipeline.split_free_body) and keep the jointed piece.
       max_residual:     clusters whose median per-frame rigid-fit RMS exceeds it (m) are non-rigid
                         (the hand/arm) and rejected.
       min_attached_ratio, hand_radius (m), hand_rotation (rad): hand/arm rejection rules, see
@@ -102,6 +104,7 @@ class VisionConfig:
     min_weight: float = 0.1
     min_part_trajectories: int = 7
     max_joint_ratio: float = 8.0
+    split_free_bodies: bool = True
     min_motion: float = 0.02
     min_rotation: float = 0.05
     max_residual: float = 0.012

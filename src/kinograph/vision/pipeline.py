@@ -4,7 +4,8 @@
       -> estimate_motion per cluster -> background = the least-moving cluster
       -> refine_clusters (motions tested on every trajectory: merge, claim, release)
       -> part motions relative to the background -> rejection (few, short-lived, static, non-rigid)
-      -> merge_fragments (one part seen at two times) -> free bodies and the hand rejected
+      -> merge_fragments (one part seen at two times) -> free bodies split (a hand mixed into a
+         part) or rejected -> the hand rejected
       -> Perception (parts as PoseTracks in camera0)
 
 See docs/vision.md for the method and how the hand/arm is rejected.
@@ -23,7 +24,7 @@ from kinograph.kinematics import se3
 from kinograph.types import PoseTrack
 from kinograph.vision.clustering import Clustering, cluster_trajectories
 from kinograph.vision.config import VisionConfig
-from kinograph.vision.poses import ClusterMotion, estimate_motion, estimate_motion_trimmed, relative_motion
+from kinograph.vision.poses import ClusterMotion, depth_sigma, estimate_motion, estimate_motion_trimmed, relative_motion
 from kinograph.vision.fragments import merge_fragments
 from kinograph.vision.refine import refine_clusters
 from kinograph.vision.tracking import FeatureTracker, Trajectories
@@ -177,6 +178,94 @@ def joint_ratio(part: "Part", parts: list["Part"], min_common: int = 20, include
     return best
 
 
+def split_free_body(traj: Trajectories, labels: np.ndarray, part: "Part", base: ClusterMotion, others: list["Part"],
+                    cfg: VisionConfig, rng: np.random.Generator,
+                    timestamps: np.ndarray | None = None) -> "tuple[Part, float] | None":
+    """The jointed piece of a cluster that moves as a free body because the hand is mixed in.
+
+    A hand that holds a door moves almost rigidly with it while its features are seen, so
+    pairwise clustering (whose tolerance at 2–3 m is 1–2 cm) merges them. Candidate pieces: the
+    members clustered again with the tolerance halved and every pair counted as full evidence,
+    and the members left when those that drove the pose off its best joint are removed
+    (:func:`_joint_trim`). Each piece with enough trajectories is posed on its own; the one whose
+    best 1-DOF joint (to the static scene or another part) explains it best, if within
+    ``max_joint_ratio``, is returned with that ratio. ``labels`` is updated in place (the rest of
+    the cluster -> -1).
+    """
+    from kinograph.vision.clustering import average_linkage, distance_deviation
+
+    members = np.flatnonzero(labels == part.cluster)
+    if len(members) < 2 * cfg.min_part_trajectories:
+        return None
+    kf = np.unique(np.concatenate([traj.frame[np.isin(traj.track, members)]]))
+    X = traj.dense(members, kf)
+    dev, _ = distance_deviation(X, None, cfg.min_common)
+    with np.errstate(all="ignore"):
+        sig = depth_sigma(np.nanmedian(X[:, :, 2], axis=0), cfg)
+    tol = 0.5 * (cfg.rigid_tolerance + 2.0 * np.sqrt(sig[:, None] ** 2 + sig[None, :] ** 2))
+    lab = average_linkage(dev / tol, 1.0)
+    pieces = [members[lab == k] for k in np.unique(lab)]
+    trimmed = _joint_trim(traj, members, part, base, cfg)
+    if trimmed is not None:
+        pieces.append(trimmed)
+    best: tuple[Part, float, np.ndarray] | None = None
+    for piece in pieces:
+        if len(piece) < cfg.min_part_trajectories:
+            continue
+        member = np.zeros(traj.n_tracks, dtype=bool)
+        member[piece] = True
+        m, kept = estimate_motion_trimmed(traj, member, cfg, rng)
+        rel = relative_motion(m, base)
+        n_seen = int(rel.valid.sum())
+        if rel.n_tracks < cfg.min_part_trajectories or n_seen < max(cfg.min_track_frames, 0.2 * traj.n_frames):
+            continue
+        d, a = _extent(rel)
+        rms = float(np.nanmedian(rel.rms[rel.valid]))
+        if (d < cfg.min_motion and a < cfg.min_rotation) or not rms <= cfg.max_residual:
+            continue
+        cand = Part(part.name, part.cluster, _motion_track(rel, part.name, timestamps), rel.n_tracks, n_seen, rms, d, a,
+                    rel.points)
+        r = joint_ratio(cand, others)
+        if r <= cfg.max_joint_ratio and (best is None or r < best[1]):
+            best = (cand, r, member & kept)
+    if best is None:
+        return None
+    labels[labels == part.cluster] = -1
+    labels[best[2]] = part.cluster
+    return best[0], best[1]
+
+
+def _joint_trim(traj: Trajectories, members: np.ndarray, part: "Part", base: ClusterMotion,
+                cfg: VisionConfig) -> np.ndarray | None:
+    """Members of a free-body cluster that did not drive its pose where the pose leaves its best
+    1-DOF joint: in the frames the joint fit calls outliers the pose follows the hand, and the
+    trajectories it explains there (residual < tol) are the hand's."""
+    from kinograph.kinematics.models import FitConfig, fit_all
+    from kinograph.vision.poses import motion_residuals
+    from kinograph.vision.refine import _track_depth
+
+    tr = part.track
+    try:
+        fit = fit_all(tr, FitConfig()).best
+    except Exception:  # noqa: BLE001
+        return None
+    vidx = np.flatnonzero(tr.valid)
+    if fit.type == "rigid" or not len(vidx):
+        return None
+    out = np.zeros(len(tr.valid), dtype=bool)
+    out[vidx[~fit.inlier]] = True
+    if out.sum() < 3:
+        return None
+    m = _track_motion(part)  # relative to the background: compose with it for the camera frame
+    Rw = base.R @ m.R
+    tw = np.einsum("nij,nj->ni", base.R, m.t) + base.t
+    m_out = ClusterMotion(Rw, tw, out & base.valid, m.n_inliers, m.rms, m.centroid, m.n_tracks, m.inlier_fraction)
+    r, n = motion_residuals(traj, m_out, members, 3)
+    tol = cfg.ransac_threshold + 3.0 * depth_sigma(_track_depth(traj)[members], cfg)
+    hand = (r < tol) & (n >= 3)
+    return members[~hand] if hand.any() else None
+
+
 def _extent(m: ClusterMotion) -> tuple[float, float]:
     """Max displacement (m) of the cluster's reference point and max rotation (rad) over valid frames."""
     if not m.valid.any():
@@ -301,11 +390,23 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
         keep = []
         for p in parts:
             ratio = joint_ratio(p, parts)
-            if ratio > cfg.max_joint_ratio:
-                rejected.append(Rejected(p.cluster, "no 1-DOF joint explains its motion (free body: hand/arm)",
-                                         p.n_trajectories, p.frames_seen, {"joint_residual_ratio": ratio}))
-            else:
+            if ratio <= cfg.max_joint_ratio:
                 keep.append(p)
+                continue
+            # a part mixed with the hand that held it: split the cluster more strictly and keep
+            # the piece a 1-DOF joint explains
+            sub = split_free_body(traj, labels, p, base, [q for q in parts if q.name != p.name], cfg, rng,
+                                  timestamps) if cfg.split_free_bodies else None
+            if sub is not None:
+                part_, r2 = sub
+                rejected.append(Rejected(p.cluster, "free body; the jointed piece of its split kept as a part",
+                                         p.n_trajectories - part_.n_trajectories, p.frames_seen,
+                                         {"joint_residual_ratio": ratio, "piece_ratio": r2,
+                                          "piece_trajectories": float(part_.n_trajectories)}))
+                keep.append(part_)
+                continue
+            rejected.append(Rejected(p.cluster, "no 1-DOF joint explains its motion (free body: hand/arm)",
+                                     p.n_trajectories, p.frames_seen, {"joint_residual_ratio": ratio}))
         parts = keep
     pm = {p.name: _track_motion(p) for p in parts}
     # hand/arm: a part that is rigidly attached to another part for only part of the time they
