@@ -181,3 +181,27 @@ def test_bench_without_preset_shows_help_and_subcommands_still_run(capfd):
     except SystemExit as e:
         assert e.code in (0, None)
     assert "repeats" in capfd.readouterr().out
+
+
+def test_seed_table_rows_summary_and_markdown(cli_run):
+    from kinograph.eval.paper import render_seeds_markdown, seed_row, seed_summary
+
+    _, out, _, _ = cli_run
+    res = json.loads((out / "bench.json").read_text())
+    a = seed_row({**res, "meta": {**res["meta"], "seed": 0}})
+    b = dict(a, seed=1, ours_s_h=[a["ours_s_h"][1], a["ours_s_h"][1]], e_param=None)
+    summ = seed_summary([a, b])
+    assert summ["ours_s_h"]["max"] == a["ours_s_h"][1] and summ["ours_s_h"]["min"] == min(a["ours_s_h"][0], b["ours_s_h"][0])
+    assert summ["ours_s_h"]["mean"] == (a["ours_s_h"][0] + b["ours_s_h"][0]) / 2
+    md = render_seeds_markdown({"meta": {"command": "kinograph bench seeds", "preset": "paper", "workers": 1,
+                                         "seconds": 1.0}, "seeds": [a, b], "summary": summ})
+    lines = [ln for ln in md.splitlines() if ln.startswith("| ")]
+    assert len(lines) == 1 + 2 + 2  # header, two seeds, mean, the paper's row
+    assert lines[3].startswith("| **mean (range)**") and "28/28" in lines[4]
+
+
+def test_bench_seeds_bad_input_is_one_line(tmp_path, capsys):
+    err = _fails(["bench", "seeds", "--seeds", "0,x", "--out", str(tmp_path / "o")], capsys)
+    assert "--seeds" in err
+    err = _fails(["bench", "seeds", "--preset", "nope", "--seeds", "0", "--out", str(tmp_path / "o")], capsys)
+    assert "preset" in err

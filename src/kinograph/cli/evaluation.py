@@ -77,7 +77,7 @@ def bench(
             if frame_task is not None:
                 p.update(frame_task, completed=done, total=total)
 
-        meta = {"command": _command(preset, data, workers, frames, width, height, noun_evidence), "preset": preset,
+        meta = {"command": _command(preset, data, workers, frames, width, height, noun_evidence, seed), "preset": preset,
                 "dataset": str(root), "render_s": render_s, "frames": frames if data is None else None, "seed": seed}
         result = run_paper_bench(paths, cfg, workers, on_demo, on_frame if workers == 1 else None, meta)
     result["meta"]["seconds"] = time.perf_counter() - t0
@@ -95,11 +95,13 @@ def bench(
     con.print("wrote " + ", ".join(str(f) for f in files.values()))
 
 
-def _command(preset, data, workers, frames, width, height, noun_evidence) -> str:
+def _command(preset, data, workers, frames, width, height, noun_evidence, seed: int = 0) -> str:
     parts = ["kinograph bench", f"--preset {preset}"]
     if data is not None:
         parts.append(f"--data {data}")
     else:
+        if seed:
+            parts.append(f"--seed {seed}")
         if frames:
             parts.append(f"--frames {frames}")
         if (width, height) != (640, 480):
@@ -109,3 +111,65 @@ def _command(preset, data, workers, frames, width, height, noun_evidence) -> str
     if not noun_evidence:
         parts.append("--no-noun-evidence")
     return " ".join(parts)
+
+
+@bench_app.command("seeds")
+def bench_seeds(
+    preset: str = typer.Option("paper", "--preset", help="Dataset preset ('paper' or 'mini')."),
+    seeds: str = typer.Option("0,1,2", "--seeds", help="Comma-separated dataset seeds; each is rendered into the cache (reused later)."),
+    workers: int = typer.Option(1, "--workers", min=1, help="Processes over demos (rendering and evaluation)."),
+    tags: bool = typer.Option(False, "--tags/--no-tags", help="Also build the AprilTag graph G* (not used in this table; off saves ~40 % of the time)."),
+    out: Path = typer.Option(Path("bench-out"), "--out", help="Directory for seeds.md and seeds.json (created; files replaced)."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars on stderr."),
+    readme: Optional[Path] = typer.Option(None, "--readme", help="Also replace the bench-seeds section of this README with the table."),
+) -> None:
+    """Robustness: the paper bench's Table I totals (S_v, S_h, S_s, e_param) on several dataset seeds,
+    with the mean and range — one seed's numbers say little about the next recording."""
+    import json
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from kinograph.errors import InputError
+    from kinograph.eval.paper import (BenchConfig, Grounding, _json_default, ensure_dataset, find_demos,
+                                      render_seeds_markdown, run_paper_bench, seed_row, seed_summary)
+    from kinograph.io.atomic import write_text
+    from kinograph.sim.dataset import jobs_for
+
+    try:
+        seed_list = [int(x) for x in seeds.split(",") if x.strip()]
+    except ValueError:
+        raise InputError(f"--seeds: expected comma-separated integers, got {seeds!r}") from None
+    if not seed_list:
+        raise InputError("--seeds: give at least one seed")
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a directory")
+    con = console()
+    err = console(stderr=True)
+    t0 = time.perf_counter()
+    cfg = BenchConfig(tags=tags, groundings=(Grounding("hard", "glove"),))
+    rows = []
+    for seed in seed_list:
+        n = len(jobs_for(preset, seed))
+        with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                      console=err, transient=True, disable=not progress) as p:
+            task = p.add_task(f"seed {seed}: rendering", total=n)
+            root, _, _ = ensure_dataset(preset, None, seed, None, 640, 480, workers, lambda r: p.update(task, advance=1))
+            paths = find_demos(root)
+            ev = p.add_task(f"seed {seed}: evaluating", total=len(paths))
+            result = run_paper_bench(paths, cfg, workers, lambda r: p.update(ev, advance=1), None, {"seed": seed})
+        rows.append(seed_row(result))
+        r = rows[-1]
+        err.print(f"seed {seed}: ours S_h {r['ours_s_h'][0]}/{r['ours_s_h'][1]}, S_s {r['ours_s_s'][0]}/{r['ours_s_s'][1]}")
+    cmd = f"kinograph bench seeds --preset {preset} --seeds {','.join(map(str, seed_list))}" + (
+        f" --workers {workers}" if workers != 1 else "") + (" --tags" if tags else "")
+    doc = {"meta": {"command": cmd, "preset": preset, "workers": workers, "seconds": time.perf_counter() - t0},
+           "seeds": rows, "summary": seed_summary(rows)}
+    md = render_seeds_markdown(doc)
+    write_text(out / "seeds.md", md)
+    write_text(out / "seeds.json", json.dumps(doc, indent=1, default=_json_default) + "\n")
+    if readme is not None:
+        from kinograph.eval.readme import update_section
+
+        update_section(readme, "bench-seeds", md)
+    con.print(md)
+    con.print(f"wrote {out / 'seeds.md'}, {out / 'seeds.json'}")

@@ -718,3 +718,54 @@ def run_paper_bench(paths: list[Path], config: BenchConfig = BenchConfig(), work
              "max_translation_m": config.match.max_translation, "max_rotation_deg": math.degrees(config.match.max_rotation)}}
     m.update(meta or {})
     return {"meta": m, "aggregate": aggregate(demos), "stages": stage_times(demos), "demos": demos}
+
+
+# ----------------------------------------------------------------------------------------------
+# robustness over dataset seeds (kinograph bench seeds)
+
+
+def seed_row(result: dict[str, Any], truth: str = "groundtruth") -> dict[str, Any]:
+    """One seed's Table I totals (against ``truth``) and its per-object e_param."""
+    t1 = result["aggregate"]["table1"][truth]
+    tot = t1["total"]
+    return {"seed": result["meta"].get("seed"), "n_demos": result["meta"]["n_demos"],
+            **{k: tot[k] for k in ("s_v", "vision_s_h", "vision_s_s", "ours_s_h", "ours_s_s")},
+            "e_param": tot["e_param"], "e_param_objects": sum(r["e_param"] is not None for r in t1["rows"]),
+            "n_objects": len(t1["rows"])}
+
+
+def seed_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Mean and range over seeds of each count (and of e_param where defined)."""
+    out: dict[str, Any] = {}
+    for k in ("s_v", "vision_s_h", "vision_s_s", "ours_s_h", "ours_s_s"):
+        xs = [r[k][0] for r in rows]
+        out[k] = {"mean": float(np.mean(xs)), "min": int(min(xs)), "max": int(max(xs)), "of": rows[0][k][1]}
+    es = [r["e_param"] for r in rows if r["e_param"] is not None]
+    out["e_param"] = {"mean": float(np.mean(es)) if es else None, "min": min(es) if es else None,
+                      "max": max(es) if es else None}
+    return out
+
+
+def render_seeds_markdown(doc: dict[str, Any]) -> str:
+    """The seeds report: one row per dataset seed plus mean and range, beside the paper's totals."""
+    rows, summ, meta = doc["seeds"], doc["summary"], doc["meta"]
+    head = ["dataset seed", "S_v", "vision S_h", "vision S_s", "ours S_h", "ours S_s", "e_param (objects)"]
+    body = [[str(r["seed"]), _f(r["s_v"]), _f(r["vision_s_h"]), _f(r["vision_s_s"]), _f(r["ours_s_h"]),
+             _f(r["ours_s_s"]), f"{_deg(r['e_param'])} ({r['e_param_objects']} of {r['n_objects']})"] for r in rows]
+
+    def mr(k: str) -> str:
+        s = summ[k]
+        return f"{s['mean']:.1f}/{s['of']} ({s['min']}–{s['max']})"
+
+    e = summ["e_param"]
+    body.append(["**mean (range)**", mr("s_v"), mr("vision_s_h"), mr("vision_s_s"), mr("ours_s_h"), mr("ours_s_s"),
+                 "—" if e["mean"] is None else f"{e['mean']:.2f}° ({e['min']:.2f}–{e['max']:.2f}°)"])
+    if meta.get("preset") == "paper":
+        body.append(["the paper (one real dataset)", "16/28", "10/28", "18/28", "16/28", "28/28", "4.34°"])
+    return "\n".join([
+        f"## Robustness over dataset seeds (`{meta['command']}`)", "",
+        f"The `{meta.get('preset')}` preset rendered with {len(rows)} dataset seeds (new dimensions, colours, viewpoints, lighting, "
+        f"motions, noise and captions per seed); Table I totals against groundtruth.json; \"ours\" = hard grounder, "
+        f"GloVe, first caption; e_param = the per-object average over the objects with a correctly typed joint. "
+        f"{meta['seconds']:.0f} s in total ({meta['workers']} workers).", "",
+        _md_table(head, body), ""])
