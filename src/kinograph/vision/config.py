@@ -52,6 +52,8 @@ class VisionConfig:
       min_motion:       a cluster whose pose moves less than this (m at its centroid, and
                         ``min_rotation`` rad) relative to the background is merged into it.
       min_part_trajectories: clusters with fewer (trimmed) trajectories are not parts.
+      min_seen_fraction: clusters whose pose is known in fewer than this fraction of the frames
+                        are short-lived (the hand) and not parts.
       max_joint_ratio:  a part whose best 1-DOF joint (to the static scene or another part) leaves
                         a position error above this many times its own frame-to-frame pose
                         noise moves freely (an arm segment) and is rejected (0 = off).
@@ -103,7 +105,8 @@ class VisionConfig:
     motion_scale: float = 0.05
     min_weight: float = 0.1
     min_part_trajectories: int = 7
-    max_joint_ratio: float = 8.0
+    min_seen_fraction: float = 0.2
+    max_joint_ratio: float = 6.0
     split_free_bodies: bool = True
     min_motion: float = 0.02
     min_rotation: float = 0.05

@@ -217,7 +217,7 @@ def split_free_body(traj: Trajectories, labels: np.ndarray, part: "Part", base: 
         m, kept = estimate_motion_trimmed(traj, member, cfg, rng)
         rel = relative_motion(m, base)
         n_seen = int(rel.valid.sum())
-        if rel.n_tracks < cfg.min_part_trajectories or n_seen < max(cfg.min_track_frames, 0.2 * traj.n_frames):
+        if rel.n_tracks < cfg.min_part_trajectories or n_seen < max(cfg.min_track_frames, cfg.min_seen_fraction * traj.n_frames):
             continue
         d, a = _extent(rel)
         rms = float(np.nanmedian(rel.rms[rel.valid]))
@@ -369,7 +369,7 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
         info = {"motion_m": d, "rotation_rad": a, "rms_m": med_rms}
         if m.n_tracks < cfg.min_part_trajectories:
             rejected.append(Rejected(c, "few trajectories", m.n_tracks, n_seen, info))
-        elif n_seen < max(cfg.min_track_frames, 0.2 * T):
+        elif n_seen < max(cfg.min_track_frames, cfg.min_seen_fraction * T):
             rejected.append(Rejected(c, "short-lived", m.n_tracks, n_seen, info))
         elif d < cfg.min_motion and a < cfg.min_rotation:
             rejected.append(Rejected(c, "static", m.n_tracks, n_seen, info))
