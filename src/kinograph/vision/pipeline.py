@@ -178,6 +178,29 @@ def joint_ratio(part: "Part", parts: list["Part"], min_common: int = 20, include
     return best
 
 
+def candidate_part(cluster: int, m: ClusterMotion, base: ClusterMotion, cfg: VisionConfig, n_frames: int,
+                   timestamps: np.ndarray | None = None, name: str = "part") -> "tuple[Part | None, Rejected | None]":
+    """A cluster's motion relative to the background as a :class:`Part`, or why it is not one:
+    few trajectories, short-lived, static or non-rigid (see :class:`VisionConfig`)."""
+    rel = relative_motion(m, base)
+    d, a = _extent(rel)
+    n_seen = int(rel.valid.sum())
+    med_rms = float(np.nanmedian(rel.rms[rel.valid])) if n_seen else float("nan")
+    info = {"motion_m": d, "rotation_rad": a, "rms_m": med_rms}
+    if m.n_tracks < cfg.min_part_trajectories:
+        reason = "few trajectories"
+    elif n_seen < max(cfg.min_track_frames, cfg.min_seen_fraction * n_frames):
+        reason = "short-lived"
+    elif d < cfg.min_motion and a < cfg.min_rotation:
+        reason = "static"
+    elif not med_rms <= cfg.max_residual:
+        reason = "non-rigid"
+    else:
+        return Part(name, cluster, _motion_track(rel, name, timestamps), rel.n_tracks, n_seen, med_rms, d, a,
+                    rel.points), None
+    return None, Rejected(cluster, reason, m.n_tracks, n_seen, info)
+
+
 def split_free_body(traj: Trajectories, labels: np.ndarray, part: "Part", base: ClusterMotion, others: list["Part"],
                     cfg: VisionConfig, rng: np.random.Generator,
                     timestamps: np.ndarray | None = None) -> "tuple[Part, float] | None":
@@ -215,16 +238,9 @@ def split_free_body(traj: Trajectories, labels: np.ndarray, part: "Part", base: 
         member = np.zeros(traj.n_tracks, dtype=bool)
         member[piece] = True
         m, kept = estimate_motion_trimmed(traj, member, cfg, rng)
-        rel = relative_motion(m, base)
-        n_seen = int(rel.valid.sum())
-        if rel.n_tracks < cfg.min_part_trajectories or n_seen < max(cfg.min_track_frames, cfg.min_seen_fraction * traj.n_frames):
+        cand, _ = candidate_part(part.cluster, m, base, cfg, traj.n_frames, timestamps, part.name)
+        if cand is None:
             continue
-        d, a = _extent(rel)
-        rms = float(np.nanmedian(rel.rms[rel.valid]))
-        if (d < cfg.min_motion and a < cfg.min_rotation) or not rms <= cfg.max_residual:
-            continue
-        cand = Part(part.name, part.cluster, _motion_track(rel, part.name, timestamps), rel.n_tracks, n_seen, rms, d, a,
-                    rel.points)
         r = joint_ratio(cand, others)
         if r <= cfg.max_joint_ratio and (best is None or r < best[1]):
             best = (cand, r, member & kept)
@@ -358,28 +374,17 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
         timings["refine"] = time.perf_counter() - t2
     base = motions[bg]
     rejected: list[Rejected] = []
-    kept: list[tuple[int, ClusterMotion, float, float]] = []
+    cands: list[Part] = []
     for c, m in motions.items():
         if c == bg:
             continue
-        rel = relative_motion(m, base)
-        d, a = _extent(rel)
-        n_seen = int(rel.valid.sum())
-        med_rms = float(np.nanmedian(rel.rms[rel.valid])) if n_seen else float("nan")
-        info = {"motion_m": d, "rotation_rad": a, "rms_m": med_rms}
-        if m.n_tracks < cfg.min_part_trajectories:
-            rejected.append(Rejected(c, "few trajectories", m.n_tracks, n_seen, info))
-        elif n_seen < max(cfg.min_track_frames, cfg.min_seen_fraction * T):
-            rejected.append(Rejected(c, "short-lived", m.n_tracks, n_seen, info))
-        elif d < cfg.min_motion and a < cfg.min_rotation:
-            rejected.append(Rejected(c, "static", m.n_tracks, n_seen, info))
-        elif not med_rms <= cfg.max_residual:
-            rejected.append(Rejected(c, "non-rigid", m.n_tracks, n_seen, info))
+        cand, reason = candidate_part(c, m, base, cfg, T, timestamps)
+        if cand is None:
+            rejected.append(reason)
         else:
-            kept.append((c, rel, d, a))
-    kept.sort(key=lambda k: -motions[k[0]].n_tracks)
-    parts = [Part(f"part{i + 1}", c, _motion_track(rel, f"part{i + 1}", timestamps), rel.n_tracks, int(rel.valid.sum()),
-                  float(np.nanmedian(rel.rms[rel.valid])), d, a, rel.points) for i, (c, rel, d, a) in enumerate(kept)]
+            cands.append(cand)
+    cands.sort(key=lambda p: -p.n_trajectories)
+    parts = [replace(p, name=f"part{i + 1}", track=replace(p.track, name=f"part{i + 1}")) for i, p in enumerate(cands)]
     # fragments of one part seen at different times become one part (before the hand rules,
     # which compare a candidate with the parts it moves beside)
     if cfg.join_fragments and len(parts) > 1:
