@@ -37,7 +37,7 @@ def bench(
     if preset is None:
         typer.echo(ctx.get_help())
         raise typer.Exit(0)
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import TextColumn
 
     from kinograph.eval.paper import (BenchConfig, ensure_dataset, find_demos, parse_groundings, rich_tables,
                                       run_paper_bench, write_outputs)
@@ -48,8 +48,7 @@ def bench(
     t0 = time.perf_counter()
 
     def bar(label: str):
-        return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                        TextColumn("{task.fields[info]}"), console=err, transient=True, disable=not progress)
+        return _progress(err, progress, TextColumn("{task.fields[info]}"))
 
     render_s = 0.0
     if data is None:
@@ -95,6 +94,14 @@ def bench(
     con.print("wrote " + ", ".join(str(f) for f in files.values()))
 
 
+def _progress(err, enabled: bool, *extra):
+    """The bench's transient progress bars on stderr (description, bar, n/N, elapsed, extra columns)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), *extra,
+                    console=err, transient=True, disable=not enabled)
+
+
 def _command(preset, data, workers, frames, width, height, noun_evidence, seed: int = 0) -> str:
     parts = ["kinograph bench", f"--preset {preset}"]
     if data is not None:
@@ -127,8 +134,6 @@ def bench_seeds(
     with the mean and range — one seed's numbers say little about the next recording."""
     import json
 
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
     from kinograph.errors import InputError
     from kinograph.eval.paper import (BenchConfig, Grounding, _json_default, ensure_dataset, find_demos,
                                       render_seeds_markdown, run_paper_bench, seed_row, seed_summary)
@@ -150,8 +155,7 @@ def bench_seeds(
     rows = []
     for seed in seed_list:
         n = len(jobs_for(preset, seed))
-        with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                      console=err, transient=True, disable=not progress) as p:
+        with _progress(err, progress) as p:
             task = p.add_task(f"seed {seed}: rendering", total=n)
             root, _, _ = ensure_dataset(preset, None, seed, None, 640, 480, workers, lambda r: p.update(task, advance=1))
             paths = find_demos(root)
