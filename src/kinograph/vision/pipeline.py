@@ -220,7 +220,7 @@ def split_free_body(traj: Trajectories, labels: np.ndarray, part: "Part", base: 
     members = np.flatnonzero(labels == part.cluster)
     if len(members) < 2 * cfg.min_part_trajectories:
         return None
-    kf = np.unique(np.concatenate([traj.frame[np.isin(traj.track, members)]]))
+    kf = np.unique(traj.frame[np.isin(traj.track, members)])
     X = traj.dense(members, kf)
     dev, _ = distance_deviation(X, None, cfg.min_common)
     with np.errstate(all="ignore"):
@@ -258,7 +258,7 @@ def _joint_trim(traj: Trajectories, members: np.ndarray, part: "Part", base: Clu
     trajectories it explains there (residual < tol) are the hand's."""
     from kinograph.kinematics.models import FitConfig, fit_all
     from kinograph.vision.poses import motion_residuals
-    from kinograph.vision.refine import _track_depth
+    from kinograph.vision.refine import explain_tolerance
 
     tr = part.track
     try:
@@ -277,7 +277,7 @@ def _joint_trim(traj: Trajectories, members: np.ndarray, part: "Part", base: Clu
     tw = np.einsum("nij,nj->ni", base.R, m.t) + base.t
     m_out = ClusterMotion(Rw, tw, out & base.valid, m.n_inliers, m.rms, m.centroid, m.n_tracks, m.inlier_fraction)
     r, n = motion_residuals(traj, m_out, members, 3)
-    tol = cfg.ransac_threshold + 3.0 * depth_sigma(_track_depth(traj)[members], cfg)
+    tol = explain_tolerance(traj, members, cfg)
     hand = (r < tol) & (n >= 3)
     return members[~hand] if hand.any() else None
 

@@ -41,6 +41,12 @@ def _track_depth(traj: Trajectories) -> np.ndarray:
     return out
 
 
+def explain_tolerance(traj: Trajectories, tracks: np.ndarray, config: VisionConfig) -> np.ndarray:
+    """(len(tracks),) residual (m) below which a motion explains each trajectory: the RANSAC
+    threshold plus 3 σ of the feature noise at the trajectory's median depth."""
+    return config.ransac_threshold + 3.0 * depth_sigma(_track_depth(traj)[tracks], config)
+
+
 def refine_clusters(traj: Trajectories, labels: np.ndarray, motions: dict[int, ClusterMotion], background: int,
                     config: VisionConfig = VisionConfig(), rng: np.random.Generator | None = None,
                     rounds: int = 2) -> tuple[np.ndarray, dict[int, ClusterMotion], dict[str, int]]:
@@ -59,8 +65,7 @@ def refine_clusters(traj: Trajectories, labels: np.ndarray, motions: dict[int, C
     stats = {"merged": 0, "claimed": 0, "released": 0}
     if not len(cand) or background not in motions:
         return labels, motions, stats
-    z = _track_depth(traj)[cand]
-    tol = cfg.ransac_threshold + 3.0 * depth_sigma(z, cfg)
+    tol = explain_tolerance(traj, cand, cfg)
     min_obs = max(5, cfg.min_track_frames // 2)
     for _ in range(rounds):
         moving = [c for c in motions if c != background]
