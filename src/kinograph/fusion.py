@@ -284,9 +284,9 @@ def fuse(
         # more groups than parts: an assignment that leaves an informative group out for an
         # uninformative one ("pulls the handle" 0.5/0.5 instead of "the door rotates") would
         # escape the caption — place as many informative groups as possible, then lowest BIC
-        key = (-sum(g.informative for g in ass.values()), total)
-        if best is None or key[0] < best[3][0] or (key[0] == best[3][0] and total < best[0] - 1e-9):
-            best = (total, ass, scored, key)
+        n_inf = sum(g.informative for g in ass.values())
+        if best is None or n_inf > best[3] or (n_inf == best[3] and total < best[0] - 1e-9):
+            best = (total, ass, scored, n_inf)
     assert best is not None
     total, ass, scored, _ = best
 
