@@ -51,6 +51,19 @@ def test_door_one_revolute_joint_within_5_degrees(door):
     assert c.axis_error_deg < 5.0, comp
 
 
+def test_door_hinge_held_to_the_estimated_vertical(door):
+    import numpy as np
+
+    res = learn(door, door.captions[0])
+    hinge = door.groundtruth.graph.joints[0].axis  # the simulator's doors hang on vertical hinges
+    up = res.perception.up
+    assert up is not None and np.degrees(np.arccos(min(1.0, abs(float(up @ hinge))))) < 1.0
+    (c,) = compare(res.graph, res.perception, door.groundtruth)
+    joint = next(j for j in res.graph.joints if j.child == c.learned_child)
+    assert joint.params["axis_variant"] == "parallel"
+    assert c.axis_error_deg < 1.0, c
+
+
 def test_two_part_object_with_caption_finds_both_joints(chair):
     res = learn(chair, chair.captions[0])
     comp = compare(res.graph, res.perception, chair.groundtruth)
@@ -76,6 +89,7 @@ def test_learn_cli_writes_outputs_and_urdf_round_trip(door, tmp_path, cli):
     assert {p.name for p in out.iterdir()} == {"graph.json", "model.urdf", "overlay.png"}
     g = json.loads((out / "graph.json").read_text())
     assert g["frame"] == "camera0" and g["caption"] == door.captions[0]
+    assert len(g["up"]) == 3 and abs(sum(x * x for x in g["up"]) - 1.0) < 1e-9
     for j in g["joints"]:
         assert {"parent", "child", "type", "axis", "origin", "range", "q", "bic", "evidence"} <= set(j)
         assert j["evidence"] in {"vision", "language", "both"}

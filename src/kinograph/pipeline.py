@@ -8,7 +8,7 @@ Everything is in ``camera0``: the camera frame of the first image, OpenCV axes, 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 from kinograph.errors import KinographError
@@ -57,10 +57,19 @@ def learn(
     if perception.n_parts == 0:
         raise KinographError(f"{demo.path}: no moving part found (nothing in the video moves rigidly)")
     tracks = perception.tracks()                                                      # world + parts
-    selections = fit_pairs(tracks, options.fusion.fit)                                # θ̂, BIC per model
+    config = scene_fusion_config(options.fusion, perception)                          # + the vertical
+    selections = fit_pairs(tracks, config.fit)                                        # θ̂, BIC per model
     mentions = _mentions(caption, options)                                            # D_l
-    fused = fuse(tracks, mentions, selections=selections, config=options.fusion, frame="camera0")
+    fused = fuse(tracks, mentions, selections=selections, config=config, frame="camera0")
     return LearnResult(fused.graph, perception, fused, mentions, caption, selections)
+
+
+def scene_fusion_config(config: FusionConfig, perception: Perception) -> FusionConfig:
+    """``config`` with the scene's vertical (if vision found it and none is set) as the joint
+    models' axis prior (:attr:`kinograph.kinematics.FitConfig.up`)."""
+    if perception.up is None or config.fit.up is not None:
+        return config
+    return replace(config, fit=replace(config.fit, up=tuple(float(x) for x in perception.up)))
 
 
 def _mentions(caption: str | None, options: LearnOptions) -> list[Mention]:

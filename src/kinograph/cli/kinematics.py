@@ -16,6 +16,8 @@ from kinograph.cli import app, bench_app, console as make_console
 
 SIGMA_POS_HELP = "Position noise σ in metres (default 0.01; 'auto' estimates it from the track)."
 SIGMA_ROT_HELP = "Orientation noise σ in radians (default 0.05; 'auto' estimates it from the track)."
+UP_HELP = ("The vertical (against gravity) in the tracks' frame, e.g. 0,0,1: each model is also fitted with "
+           "its axis held parallel / perpendicular to it and the BIC chooses (default: axes free).")
 
 
 def _sigma(value: str | None, default: float, name: str) -> float | None:
@@ -32,6 +34,20 @@ def _sigma(value: str | None, default: float, name: str) -> float | None:
     if not np.isfinite(v) or v <= 0:
         raise InputError(f"{name}: must be a positive number, got {value!r}")
     return v
+
+
+def _up(value: str | None) -> tuple[float, float, float] | None:
+    from kinograph.errors import InputError
+
+    if value is None:
+        return None
+    try:
+        v = np.array([float(x) for x in value.split(",")])
+    except ValueError:
+        raise InputError(f"--up: expected three numbers X,Y,Z, got {value!r}") from None
+    if v.shape != (3,) or not np.all(np.isfinite(v)) or np.linalg.norm(v) < 1e-9:
+        raise InputError(f"--up: expected a non-zero vector X,Y,Z, got {value!r}")
+    return tuple(float(x) for x in v / np.linalg.norm(v))
 
 
 def _read_tracks(files: list[Path]):
@@ -65,6 +81,7 @@ def fit(
     as_json: bool = typer.Option(False, "--json", help="Print a JSON list, one object per file."),
     sigma_pos: Optional[str] = typer.Option(None, "--sigma-pos", help=SIGMA_POS_HELP, metavar="M"),
     sigma_rot: Optional[str] = typer.Option(None, "--sigma-rot", help=SIGMA_ROT_HELP, metavar="RAD"),
+    up: Optional[str] = typer.Option(None, "--up", help=UP_HELP, metavar="X,Y,Z"),
     seed: int = typer.Option(0, help="Seed of the sample-consensus sampler."),
 ) -> None:
     """Fit rigid, prismatic and revolute models to each track and select the one with the lowest BIC.
@@ -77,6 +94,7 @@ def fit(
     cfg = FitConfig(
         sigma_pos=_sigma(sigma_pos, FitConfig.sigma_pos, "--sigma-pos"),
         sigma_rot=_sigma(sigma_rot, FitConfig.sigma_rot, "--sigma-rot"),
+        up=_up(up),
         seed=seed,
     )
     tracks = _read_tracks(files)
@@ -98,6 +116,7 @@ def fit(
                     "origin": b.origin.tolist(),
                     "range": list(b.range),
                     "radius": b.params.get("radius"),
+                    "axis_variant": b.params.get("axis_variant"),
                     "bic": {k: m.bic for k, m in sel.models.items()},
                     "log_likelihood": {k: m.log_likelihood for k, m in sel.models.items()},
                     "models": {
@@ -145,6 +164,7 @@ def structure(
     as_json: bool = typer.Option(False, "--json", help="Print the kinematic graph as JSON."),
     sigma_pos: Optional[str] = typer.Option(None, "--sigma-pos", help=SIGMA_POS_HELP, metavar="M"),
     sigma_rot: Optional[str] = typer.Option(None, "--sigma-rot", help=SIGMA_ROT_HELP, metavar="RAD"),
+    up: Optional[str] = typer.Option(None, "--up", help=UP_HELP, metavar="X,Y,Z"),
     seed: int = typer.Option(0, help="Seed of the sample-consensus sampler."),
 ) -> None:
     """Select the kinematic structure of K parts: every pair fitted, minimum spanning tree over −log p.
@@ -160,6 +180,7 @@ def structure(
     cfg = FitConfig(
         sigma_pos=_sigma(sigma_pos, FitConfig.sigma_pos, "--sigma-pos"),
         sigma_rot=_sigma(sigma_rot, FitConfig.sigma_rot, "--sigma-rot"),
+        up=_up(up),
         seed=seed,
     )
     tracks = _read_tracks(files)

@@ -187,6 +187,7 @@ def evaluate_demo(path: str | os.PathLike, config: BenchConfig = BenchConfig(),
     from kinograph.fusion import fuse
     from kinograph.kinematics import fit_pairs
     from kinograph.language import ground, make_grounder, parse_caption
+    from kinograph.pipeline import scene_fusion_config
     from kinograph.vision import perceive
 
     path = Path(path)
@@ -199,6 +200,7 @@ def evaluate_demo(path: str | os.PathLike, config: BenchConfig = BenchConfig(),
     perception = perceive(demo, config.vision, progress)
     timings["vision"] = time.perf_counter() - t
     part_tracks = {p.name: p.track for p in perception.parts}
+    fusion_config = scene_fusion_config(config.fusion, perception)
 
     truths: dict[str, dict[str, Any]] = {}
     t = time.perf_counter()
@@ -246,13 +248,13 @@ def evaluate_demo(path: str | os.PathLike, config: BenchConfig = BenchConfig(),
             return {key: (None, None) for key in keys}
         tracks = {k: v for k, v in perception.tracks().items() if k == "world" or k in names}
         t = time.perf_counter()
-        selections = fit_pairs(tracks, config.fusion.fit)
+        selections = fit_pairs(tracks, fusion_config.fit)
         timings["fit"] += time.perf_counter() - t
         t = time.perf_counter()
         out = {}
         for key in keys:
             try:
-                fused = fuse(tracks, mentions[key], config=config.fusion, selections=selections, frame="camera0")
+                fused = fuse(tracks, mentions[key], config=fusion_config, selections=selections, frame="camera0")
                 out[key] = (fused.graph, None)
             except KinographError as e:
                 out[key] = (None, str(e))
@@ -292,6 +294,7 @@ def evaluate_demo(path: str | os.PathLike, config: BenchConfig = BenchConfig(),
         "size": [demo.camera.width, demo.camera.height],
         "n_truth": gt.n_parts,
         "n_vision": n_v,
+        "up": None if perception.up is None else [float(x) for x in perception.up],
         "captions": list(demo.captions),
         "match": {"mapping": match_gt.mapping, "spurious": list(match_gt.spurious), "errors": list(match_gt.errors)},
         "rejected": [{"cluster": r.cluster, "reason": r.reason} for r in perception.rejected],

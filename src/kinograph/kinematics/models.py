@@ -17,6 +17,13 @@ frame of its parent) in three steps:
 The per-pose configuration q (metres or radians) is the model's inverse kinematics of each observation;
 q = 0 at the first valid pose and the axis sign is chosen so that the motion is mostly towards q > 0.
 
+Held axes: with ``FitConfig.up`` (the scene's vertical in the track's frame, e.g. from
+:mod:`kinograph.vision.gravity`) every prismatic and revolute model is fitted three times — axis
+free, held parallel to up (k − 2) and held perpendicular to it (k − 1: the axis turns only in the
+horizontal plane) — and :func:`fit_model` returns the variant with the lowest BIC
+(``params["axis_variant"]``). Hinges, swivels, lifts, drawers and tilts of furniture are parallel
+or perpendicular to gravity; an oblique joint keeps its free fit.
+
 Noise scale: ``sigma_pos`` / ``sigma_rot`` of ``None`` (the default) estimate it from the track itself,
 model-free, from the second differences of consecutive poses (robust MAD), with a floor
 (``sigma_pos_floor``, ``sigma_rot_floor``). Every model of a track is scored with the same σ, so their BICs
@@ -53,6 +60,7 @@ class FitConfig:
     outlier_extent: float = 1.0  # metres: the outlier model is uniform over a cube of this side
     em_iterations: int = 30
     thin: bool = True  # drop poses that repeat the previous kept pose (pauses) before fitting
+    up: tuple[float, float, float] | None = None  # the scene's vertical in the track's frame (held axes)
     seed: int = 0
 
 
@@ -269,13 +277,45 @@ def _robust_lm(residuals, x0, block: int, f_scale: float, max_iter: int):
 # the three models. Parameters are dicts of arrays; every array may carry a leading hypothesis axis.
 
 
+# axis variants -> how many of the axis' two direction parameters they hold fixed
+HELD = {"free": 0, "perpendicular": 1, "parallel": 2}
+AXIS_VARIANTS = tuple(HELD)
+
+
+def _constrain(a: np.ndarray, up: np.ndarray, variant: str) -> np.ndarray:
+    """Axes (…, 3) restricted to ``variant`` relative to the unit vector ``up``: ``parallel`` → ±up
+    (the sign of a·up), ``perpendicular`` → the normalised projection of a on the plane ⊥ up."""
+    a = np.asarray(a, float)
+    d = np.sum(a * up, axis=-1, keepdims=True)
+    if variant == "parallel":
+        return np.where(d < 0, -1.0, 1.0) * np.broadcast_to(up, a.shape)
+    if variant != "perpendicular":
+        return a
+    v = a - d * up
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    other = se3.normalize(np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0]))
+    return np.where(n > 1e-9, v / np.maximum(n, 1e-12), np.broadcast_to(other, a.shape))
+
+
 class _Model:
+    """A joint model; ``variant`` / ``up``: its axis free, or held parallel / perpendicular to
+    the scene's vertical ``up`` (one or two fewer parameters)."""
+
     name = ""
     sample_size = 1
+    _k: dict[bool, int] = {}  # parameters (full pose: True, position only: False) with a free axis
 
-    @staticmethod
-    def k(has_rot: bool) -> int:
-        raise NotImplementedError
+    def __init__(self, variant: str = "free", up: np.ndarray | None = None):
+        if variant not in AXIS_VARIANTS or (variant != "free" and up is None):
+            raise ValueError(f"axis variant {variant!r} needs one of {AXIS_VARIANTS} and an up vector")
+        self.variant = variant
+        self.up = None if up is None else se3.normalize(np.asarray(up, float))
+
+    def k(self, has_rot: bool) -> int:
+        return self._k[has_rot] - HELD[self.variant]
+
+    def constrain(self, a: np.ndarray) -> np.ndarray:
+        return a if self.variant == "free" else _constrain(a, self.up, self.variant)
 
     def hypotheses(self, P, Q, idx_sets, sp, sr):
         raise NotImplementedError
@@ -353,10 +393,7 @@ def _take(prm: dict, h: int) -> dict:
 class Rigid(_Model):
     name = "rigid"
     sample_size = 1
-
-    @staticmethod
-    def k(has_rot):
-        return 6 if has_rot else 3
+    _k = {True: 6, False: 3}
 
     def hypotheses(self, P, Q, idx, sp, sr):
         i = idx[:, 0]
@@ -392,14 +429,11 @@ class Rigid(_Model):
 class Prismatic(_Model):
     name = "prismatic"
     sample_size = 2
-
-    @staticmethod
-    def k(has_rot):
-        return 7 if has_rot else 4
+    _k = {True: 7, False: 4}
 
     def hypotheses(self, P, Q, idx, sp, sr):
         i, j = idx[:, 0], idx[:, 1]
-        return {"c": P[i], "a": se3.normalize(P[j] - P[i]), "o": None if Q is None else Q[i]}
+        return {"c": P[i], "a": self.constrain(se3.normalize(P[j] - P[i])), "o": None if Q is None else Q[i]}
 
     def project(self, prm, P, Q, sp, sr):
         c = prm["c"][..., None, :]
@@ -424,8 +458,10 @@ class Prismatic(_Model):
         ws = w / w.sum()
         m = ws @ P
         X = (P - m) * np.sqrt(ws)[:, None]
+        if self.variant == "perpendicular":  # the principal direction of the horizontal scatter
+            X = X - np.outer(X @ self.up, self.up)
         _, _, Vt = np.linalg.svd(X, full_matrices=False)
-        a = Vt[0]
+        a = Vt[0] if self.variant != "parallel" else self.up
         if a @ prm["a"] < 0:
             a = -a
         return {"c": m, "a": a, "o": None if Q is None else se3.mean_quat(Q, w)}
@@ -476,10 +512,7 @@ def _algebraic_circle(P, w):
 class Revolute(_Model):
     name = "revolute"
     sample_size = 3
-
-    @staticmethod
-    def k(has_rot):
-        return 9 if has_rot else 6
+    _k = {True: 9, False: 6}
 
     def hypotheses(self, P, Q, idx, sp, sr):
         A, B, C = P[idx[:, 0]], P[idx[:, 1]], P[idx[:, 2]]
@@ -501,6 +534,10 @@ class Revolute(_Model):
             c2 = mid + 0.5 * cot[:, None] * se3.cross(ax, d)
             c[:h] = np.where(ok[:, None], c2, c[:h])
             a[:h] = np.where(ok[:, None], ax, a[:h])
+        if self.variant != "free":
+            # held axis: the centre of the circle through the three points projected on its plane
+            a = self.constrain(a)
+            c, _ = _circumcenter(*(X - np.sum(X * a, -1, keepdims=True) * a for X in (A, B, C)))
         # the circle centre in the plane of the reference point
         pref = A
         c = c + np.sum((pref - c) * a, -1, keepdims=True) * a
@@ -578,7 +615,7 @@ class Revolute(_Model):
     def refine(self, prm, P, Q, w, sp, sr, config):
         # candidate start: an algebraic circle through the current inliers
         sel0 = w > 0.5
-        if sel0.sum() >= 3:
+        if sel0.sum() >= 3 and self.variant == "free":
             alg = _algebraic_circle(P[sel0], w[sel0])
             if alg is not None:
                 c, nrm, r = alg
@@ -608,20 +645,31 @@ class Revolute(_Model):
             Qs = Qs[keep] if has_rot else None
 
         # Curvature parametrisation (well conditioned for short arcs and nearly straight paths):
-        # x = [frame rotation ω (3) about the reference point, its shift along u and a (2),
-        #      curvature κ = 1/r (1), orientation correction (3, full pose only)].
+        # x = [frame rotation ω about the reference point (3 generators; a held axis keeps only
+        #      the rotations that leave it held: about itself, and about up when perpendicular),
+        #      its shift along u and a (2), curvature κ = 1/r (1), orientation correction (3, full pose)].
+        g = 3 - HELD[self.variant]
+
+        def frame_rotation(X):
+            if self.variant == "free":
+                return se3.rotvec_to_quat(X[:, 0:3])
+            rot = se3.axis_angle_quat(np.broadcast_to(a0, (len(X), 3)), X[:, 0])
+            if self.variant == "perpendicular":  # about a, then about up: a stays ⊥ up
+                rot = se3.quat_multiply(se3.axis_angle_quat(np.broadcast_to(self.up, (len(X), 3)), X[:, 1]), rot)
+            return rot
+
         def unpack(X):
-            """Parameters for a batch of perturbation vectors X (m, 6 or 9)."""
-            rot = se3.rotvec_to_quat(X[:, 0:3])
+            """Parameters for a batch of perturbation vectors X (m, g + 3 [+ 3])."""
+            rot = frame_rotation(X)
             a = se3.rotate(rot, np.broadcast_to(a0, (len(X), 3)))
             u = se3.rotate(rot, np.broadcast_to(u0, (len(X), 3)))
-            pref = pref0 + X[:, 3:4] * u0 + X[:, 4:5] * a0
-            kappa = kappa0 + X[:, 5:6]
+            pref = pref0 + X[:, g:g + 1] * u0 + X[:, g + 1:g + 2] * a0
+            kappa = kappa0 + X[:, g + 2:g + 3]
             kappa = np.where(np.abs(kappa) < 1e-4, np.where(kappa < 0, -1e-4, 1e-4), kappa)
             c = pref - u / kappa
             o = None
             if has_rot:
-                o = se3.quat_multiply(se3.rotvec_to_quat(X[:, 6:9]), np.broadcast_to(o0, (len(X), 4)))
+                o = se3.quat_multiply(se3.rotvec_to_quat(X[:, g + 3:g + 6]), np.broadcast_to(o0, (len(X), 4)))
             return {"c": c, "a": a, "pref": pref, "o": o}
 
         def residuals(X):
@@ -633,7 +681,7 @@ class Revolute(_Model):
                 res.append(dr.reshape(len(X), -1))
             return np.concatenate(res, axis=1)
 
-        x0 = np.zeros(9 if has_rot else 6)
+        x0 = np.zeros(g + (6 if has_rot else 3))
         x = _robust_lm(residuals, x0, block=6 if has_rot else 3, f_scale=2.0, max_iter=config.refine_iterations)
         if x is None:
             return prm
@@ -689,7 +737,15 @@ def fit_model(track: PoseTrack, type: str, config: FitConfig = FitConfig(), _sig
     keep = _keep if _keep is not None else (thin_mask(t, sp, sr) if config.thin else np.ones(len(t), bool))
     if keep.sum() < 3:
         keep = np.ones(len(t), bool)
-    model = _MODELS[type]
+    variants = ("free",) if config.up is None or type == "rigid" else AXIS_VARIANTS
+    cls = _MODELS[type].__class__
+    fits = [_fit(track, t, type, cls(variant, config.up), config, sp, sr, keep) for variant in variants]
+    return min(fits, key=lambda f: f.bic)
+
+
+def _fit(track: PoseTrack, t: PoseTrack, type: str, model: "_Model", config: FitConfig, sp: float, sr: float,
+         keep: np.ndarray) -> FitResult:
+    """:func:`fit_model` of one model (one axis variant) on the compacted track ``t``."""
     P_all = t.positions
     Q_all = None if t.orientations is None else se3.canonical_quat(t.orientations)
     P = P_all[keep]
@@ -755,6 +811,7 @@ def fit_model(track: PoseTrack, type: str, config: FitConfig = FitConfig(), _sig
     else:
         rng_q = (float(q_all.min()), float(q_all.max()))
     params = dict(extras)
+    params["axis_variant"] = model.variant
     params["_prm"] = prm
     return FitResult(
         type=type,

@@ -73,6 +73,10 @@ class VisionConfig:
                         if an isotropic cloud of this spread moved with it (0 = off): the rotation
                         about a line of collinear features (a drawer's handle) is unobservable.
       min_inliers:      a frame's pose is valid only with at least this many inlier features.
+    Scene
+      estimate_up:      estimate the scene's vertical from the first depth image
+                        (kinograph.vision.gravity); the joint models then also try axes held
+                        parallel / perpendicular to it (FitConfig.up).
     seed: RANSAC and trajectory sampling randomness.
     """
 
@@ -121,4 +125,5 @@ class VisionConfig:
     depth_sigma2: float = 0.0005
     min_inliers: int = 4
     rotation_prior_radius: float = 0.02
+    estimate_up: bool = True
     seed: int = 0

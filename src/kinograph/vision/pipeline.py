@@ -74,7 +74,9 @@ class Perception:
     parts: the rigid parts (N_v = len(parts)); background: the background cluster's motion as a
     PoseTrack (camera pose change; the identity for a static camera) — every part track is
     already expressed relative to it; rejected: clusters dropped and why; trajectories and
-    clustering: the raw material (for overlays); timings: seconds per stage; stats: counters.
+    clustering: the raw material (for overlays); timings: seconds per stage; stats: counters;
+    up: the scene's vertical in camera0 (unit, against gravity) from the first depth image
+    (:mod:`kinograph.vision.gravity`), None when not estimated or not recognisable.
     """
 
     parts: list[Part]
@@ -86,6 +88,7 @@ class Perception:
     n_frames: int
     timings: dict[str, float]
     stats: dict[str, Any]
+    up: np.ndarray | None = None
 
     @property
     def n_parts(self) -> int:
@@ -551,7 +554,14 @@ def perceive(demo, config: VisionConfig = VisionConfig(), progress: Callable[[in
         background = _motion_track(base, "background", ts)
     stats.update({"n_trajectories": traj.n_tracks, "n_clusters": clus.n_clusters, "trajectory_bytes": traj.nbytes,
                   "background_trajectories": int(base.n_tracks) if base is not None else 0})
-    return Perception(parts, background, bg, rejected, traj, clus, n, timings, stats)
+    up = None
+    if config.estimate_up and T > 0:
+        from kinograph.vision.gravity import estimate_up
+
+        t = time.perf_counter()
+        up = estimate_up(next(iter(demo.frames(stop=1))).depth, demo.camera)
+        timings["up"] = time.perf_counter() - t
+    return Perception(parts, background, bg, rejected, traj, clus, n, timings, stats, up)
 
 
 def track_to_dict(tr: PoseTrack) -> dict[str, Any]:
@@ -588,6 +598,7 @@ def perception_to_dict(p: Perception, with_tracks: bool = True) -> dict[str, Any
         "rejected": [{"cluster": r.cluster, "reason": r.reason, "n_trajectories": r.n_trajectories,
                       "frames_seen": r.frames_seen, **{k: float(v) for k, v in r.detail.items()}} for r in p.rejected],
         "n_trajectories": int(p.trajectories.n_tracks),
+        "up": None if p.up is None else [float(x) for x in p.up],
         "timings_s": {k: round(float(v), 4) for k, v in p.timings.items()},
     }
     for part in p.parts:
