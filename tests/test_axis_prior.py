@@ -161,3 +161,20 @@ def test_cli_up_option(cli):
     assert d["axis_variant"] == "parallel" and abs(abs(d["axis"][2]) - 1.0) < 1e-9
     code, _, err = cli(["fit", "--up", "0,0", str(door)])
     assert code == 2 and "--up: expected a non-zero vector" in err
+
+
+@pytest.mark.parametrize("full_pose", [True, False])
+def test_motionless_tracks_stay_rigid_with_the_vertical_known(full_pose):
+    # σ-matched noise: a held axis must not turn a track that free axes call rigid into a joint
+    # (with the motion margin of models._moves at 1 instead of 3, some of these turn prismatic)
+    cfg = FitConfig(sigma_pos=0.01, sigma_rot=0.05)
+    rigid_free = rigid_held = 0
+    for seed in range(20):
+        track, _ = make_track("rigid", 100, rng=np.random.default_rng(seed), noise_pos=0.01, noise_rot=0.05,
+                              full_pose=full_pose)
+        free = fit_all(track, cfg).best.type == "rigid"
+        held = fit_all(track, FitConfig(sigma_pos=0.01, sigma_rot=0.05, up=(0.0, 0.0, 1.0))).best.type == "rigid"
+        assert held or not free, seed
+        rigid_free += free
+        rigid_held += held
+    assert rigid_held >= rigid_free >= 19

@@ -21,7 +21,9 @@ Held axes: with ``FitConfig.up`` (the scene's vertical in the track's frame, e.g
 :mod:`kinograph.vision.gravity`) every prismatic and revolute model is fitted three times — axis
 free, held parallel to up (k − 2) and held perpendicular to it (k − 1: the axis turns only in the
 horizontal plane) — and :func:`fit_model` returns the variant with the lowest BIC
-(``params["axis_variant"]``). Hinges, swivels, lifts, drawers and tilts of furniture are parallel
+(``params["axis_variant"]``) — only when the free fit's range is clearly longer than the noise
+(:func:`_moves`): a motionless track has no direction to hold, and a held model (fewer
+parameters) would beat rigid. Hinges, swivels, lifts, drawers and tilts of furniture are parallel
 or perpendicular to gravity; an oblique joint keeps its free fit.
 
 Noise scale: ``sigma_pos`` / ``sigma_rot`` of ``None`` (the default) estimate it from the track itself,
@@ -737,10 +739,24 @@ def fit_model(track: PoseTrack, type: str, config: FitConfig = FitConfig(), _sig
     keep = _keep if _keep is not None else (thin_mask(t, sp, sr) if config.thin else np.ones(len(t), bool))
     if keep.sum() < 3:
         keep = np.ones(len(t), bool)
-    variants = ("free",) if config.up is None or type == "rigid" else AXIS_VARIANTS
     cls = _MODELS[type].__class__
-    fits = [_fit(track, t, type, cls(variant, config.up), config, sp, sr, keep) for variant in variants]
-    return min(fits, key=lambda f: f.bic)
+    free = _fit(track, t, type, cls(), config, sp, sr, keep)
+    if config.up is None or type == "rigid" or not _moves(free):
+        return free
+    held = [_fit(track, t, type, cls(variant, config.up), config, sp, sr, keep) for variant in AXIS_VARIANTS[1:]]
+    return min([free, *held], key=lambda f: f.bic)
+
+
+def _moves(fit: FitResult, margin: float = 3.0) -> bool:
+    """Whether a 1-DOF fit's range is clearly longer than the noise: range × speed ≥ ``margin`` ×
+    √(2π) (√(2π) is where the range cost of :meth:`_Model.latent` stops being capped). Only a
+    motion that is there can be held to the vertical: on a motionless track the free q per pose
+    absorbs noise along the axis for nothing, and a held model, with fewer parameters, would then
+    beat rigid (of 20 motionless synthetic 100-pose tracks with 1 cm noise, σ_pos = 1 cm: with a
+    margin of 2, 3 turn prismatic or revolute; with 3, none)."""
+    model = _MODELS[fit.type]
+    v = model.speed(fit.params["_prm"], fit.sigma_pos, fit.sigma_rot, fit.params["_prm"].get("o") is not None)
+    return v is not None and v * (fit.range[1] - fit.range[0]) >= margin * np.sqrt(2 * np.pi)
 
 
 def _fit(track: PoseTrack, t: PoseTrack, type: str, model: "_Model", config: FitConfig, sp: float, sr: float,
