@@ -79,7 +79,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
             "language": language if text else "none",
             "backend": backend,
             "n_parts": result.perception.n_parts,
-            "up": None if result.perception.up is None else [float(x) for x in result.perception.up],
+            "up": result.perception.up_list,
             "assignment": dict(result.fusion.assignment),
             "mentions": [m.to_dict() for m in result.mentions],
             "seconds": elapsed,
