@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import time
 import tracemalloc
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -79,6 +80,8 @@ def run_bench_fit(sizes: list[int], repeats: int, json_out: Path | None, console
     console.print(t)
 
     # accuracy on the real recordings
+    # and again with the vertical known: the logs' frame has z up (FitConfig.up)
+    held_cfg = replace(cfg, up=(0.0, 0.0, 1.0))
     per_folder: dict[str, list] = {}
     times = []
     for log in real_logs():
@@ -86,21 +89,26 @@ def run_bench_fit(sizes: list[int], repeats: int, json_out: Path | None, console
         t0 = time.perf_counter()
         sel = fit_all(track, cfg)
         times.append(time.perf_counter() - t0)
-        per_folder.setdefault(log.folder, []).append((log, sel.best.type, len(track)))
+        held = fit_all(track, held_cfg).best
+        per_folder.setdefault(log.folder, []).append((log, sel.best, held, len(track)))
     t2 = Table(title="real recorded tracks (default settings, no per-file tuning)")
-    for c in ("folder", "label", "logs", "poses", "correct", "selected"):
+    for c in ("folder", "label", "logs", "poses", "correct", "selected", "correct, up z", "axis off x/y/z, free → up z"):
         t2.add_column(c)
     acc = []
-    n_ok = n_lab = 0
+    n_ok = n_lab = n_ok_up = 0
     for folder, items in per_folder.items():
         label = items[0][0].label
-        sel_types = [s for _, s, _ in items]
+        sel_types = [b.type for _, b, _, _ in items]
         ok = sum(s == label for s in sel_types) if label else None
+        ok_up = sum(h.type == label for _, _, h, _ in items) if label else None
         if label:
             n_ok += ok
+            n_ok_up += ok_up
             n_lab += len(items)
         counts = {k: sel_types.count(k) for k in ("rigid", "prismatic", "revolute") if sel_types.count(k)}
         poses = [n for *_, n in items]
+        off = [float(np.median([_off_frame_axes_deg(f.axis) for f in fits if f.type != "rigid"] or [np.nan]))
+               for fits in ([b for _, b, _, _ in items], [h for _, _, h, _ in items])]
         t2.add_row(
             folder,
             label or "—",
@@ -108,17 +116,21 @@ def run_bench_fit(sizes: list[int], repeats: int, json_out: Path | None, console
             f"{min(poses)}–{max(poses)}",
             f"{ok}/{len(items)}" if label else "—",
             ", ".join(f"{k} {v}" for k, v in counts.items()),
+            f"{ok_up}/{len(items)}" if label else "—",
+            f"{off[0]:.1f}° → {off[1]:.1f}°",
         )
-        acc.append({"folder": folder, "label": label, "logs": len(items), "correct": ok, "selected": counts})
+        acc.append({"folder": folder, "label": label, "logs": len(items), "correct": ok, "selected": counts,
+                    "correct_up_z": ok_up, "axis_off_frame_deg": off[0], "axis_off_frame_deg_up_z": off[1]})
     console.print(t2)
     console.print(
-        f"labelled logs correct: [bold]{n_ok}/{n_lab}[/bold]; median fit time per real log "
-        f"{1000 * float(np.median(times)):.1f} ms (max {1000 * max(times):.1f} ms)"
+        f"labelled logs correct: [bold]{n_ok}/{n_lab}[/bold] ({n_ok_up}/{n_lab} with up = z); median fit time "
+        f"per real log {1000 * float(np.median(times)):.1f} ms (max {1000 * max(times):.1f} ms)"
     )
     result = {
         "speed": rows,
         "real": acc,
         "real_correct": n_ok,
+        "real_correct_up_z": n_ok_up,
         "real_labelled": n_lab,
         "real_median_ms": 1000 * float(np.median(times)),
         "repeats": repeats,
@@ -138,7 +150,7 @@ def to_markdown(r: dict) -> str:
         ["r", "c", "r", "r", "r", "r"],
     )
     real = markdown_table(
-        ["folder", "label", "logs", "correct", "selected"],
+        ["folder", "label", "logs", "correct", "selected", "correct, up = z", "axis off x/y/z (median), free → up = z"],
         [
             [
                 a["folder"],
@@ -146,6 +158,8 @@ def to_markdown(r: dict) -> str:
                 str(a["logs"]),
                 f"{a['correct']}/{a['logs']}" if a["label"] else "—",
                 ", ".join(f"{k} {v}" for k, v in a["selected"].items()),
+                f"{a['correct_up_z']}/{a['logs']}" if a["label"] else "—",
+                f"{a['axis_off_frame_deg']:.1f}° → {a['axis_off_frame_deg_up_z']:.1f}°",
             ]
             for a in r["real"]
         ],
@@ -155,5 +169,14 @@ def to_markdown(r: dict) -> str:
         "5 mm noise and 10 % outliers; peak = traced numpy/Python allocations):\n\n"
         f"{speed}\n\nReal recorded tracks, default settings, no per-file tuning: "
         f"**{r['real_correct']}/{r['real_labelled']}** labelled logs right "
-        f"(median {r['real_median_ms']:.0f} ms a log):\n\n{real}\n"
+        f"(median {r['real_median_ms']:.0f} ms a log). The logs' frame has z up (door hinges along ±z, "
+        "drawers and the dishwasher's hinge horizontal; not the microwave's), so the last columns fit "
+        f"them again with `--up 0,0,1` (**{r['real_correct_up_z']}/{r['real_labelled']}**) and give how "
+        "far the selected axes are from the nearest frame axis:\n\n"
+        f"{real}\n"
     )
+
+
+def _off_frame_axes_deg(axis: np.ndarray) -> float:
+    """Angle (degrees) between an axis line and the nearest of the frame's x, y, z axes."""
+    return float(np.degrees(np.arccos(min(1.0, float(np.max(np.abs(axis)))))))
