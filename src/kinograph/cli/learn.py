@@ -91,12 +91,15 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
         write_bytes(tmp / "overlay.png", overlay_png(demo, result.perception, graph))
     if not quiet:
         t = Table(title=f"kinograph learn — {demo_path} ({result.perception.n_parts} moving part(s), {elapsed:.1f} s)")
-        for c in ("parent", "child", "type", "axis", "origin", "range", "decided by"):
+        for c in ("parent", "child", "type", "axis", "origin", "range", "decided by", "axis held"):
             t.add_column(c)
+        held = {"parallel": "∥ up", "perpendicular": "⊥ up"}
         for j in graph.joints:
             t.add_row(j.parent, j.child, f"[bold]{j.type}[/bold]", _vec(j.axis) if j.type != "rigid" else "—",
-                      _vec(j.origin), _range(j), j.evidence)
+                      _vec(j.origin), _range(j), j.evidence, held.get(j.params.get("axis_variant"), "—"))
         console.print(t)
+        up = result.perception.up_list
+        console.print("vertical (up, camera0): " + (_vec(up) if up is not None else "not determined (axes free)"))
         if text:
             console.print(f"caption ({language}): {text}")
         console.print(f"URDF replay error: median {1000 * med:.1f} mm, max {1000 * mx:.1f} mm")
