@@ -117,6 +117,12 @@ def test_vertical_from_floor_and_wall(pitch):
     assert angle_deg(up, truth) < 0.5 and float(up @ truth) > 0
 
 
+def test_no_vertical_looking_steeply_down():
+    # beyond 45° of pitch the floor's normals start as "walls": undetermined, axes stay free
+    depth, _ = room_depth(60.0)
+    assert estimate_up(depth, CAM) is None
+
+
 def test_no_vertical_from_one_wall():
     depth, _ = room_depth(-20.0)  # looking up at the back wall: no floor in view
     assert estimate_up(depth, CAM) is None
