@@ -102,6 +102,21 @@ def test_learn_cli_writes_outputs_and_urdf_round_trip(door, tmp_path, cli):
     mujoco.MjModel.from_xml_path(str(out / "model.urdf"))
 
 
+def test_learn_up_option(door, tmp_path, cli):
+    hinge = [float(x) for x in door.groundtruth.graph.joints[0].axis]
+    code, _, err = cli(["learn", str(door.path), "--out", str(tmp_path / "given"), "--up", ",".join(map(str, hinge))])
+    assert code == 0, err
+    g = json.loads((tmp_path / "given" / "graph.json").read_text())
+    assert g["up"] == pytest.approx(hinge, abs=1e-9)  # as given (a unit vector)
+    assert any(j["params"]["axis_variant"] == "parallel" for j in g["joints"])
+    code, _, err = cli(["learn", str(door.path), "--out", str(tmp_path / "free"), "--up", "none"])
+    assert code == 0, err
+    g = json.loads((tmp_path / "free" / "graph.json").read_text())
+    assert g["up"] is None and all(j["params"]["axis_variant"] == "free" for j in g["joints"])
+    code, _, err = cli(["learn", str(door.path), "--out", str(tmp_path / "bad"), "--up", "1,2"])
+    assert code == 2 and "--up: expected a non-zero vector" in err and "Traceback" not in err
+
+
 def test_learn_vision_only_and_explicit_caption(door, tmp_path, cli):
     code, _, err = cli(["learn", str(door.path), "--language", "none", "--out", str(tmp_path / "a")])
     assert code == 0, err

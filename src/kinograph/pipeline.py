@@ -41,6 +41,7 @@ class LearnResult:
     mentions: list[Mention]
     caption: str | None
     selections: dict[tuple[str, str], Selection]
+    up: tuple[float, float, float] | None = None  # the vertical the joint models held axes to (camera0)
 
 
 def learn(
@@ -61,7 +62,7 @@ def learn(
     selections = fit_pairs(tracks, config.fit)                                        # θ̂, BIC per model
     mentions = _mentions(caption, options)                                            # D_l
     fused = fuse(tracks, mentions, selections=selections, config=config, frame="camera0")
-    return LearnResult(fused.graph, perception, fused, mentions, caption, selections)
+    return LearnResult(fused.graph, perception, fused, mentions, caption, selections, config.fit.up)
 
 
 def scene_fusion_config(config: FusionConfig, perception: Perception) -> FusionConfig:

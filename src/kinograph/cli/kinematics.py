@@ -36,7 +36,7 @@ def _sigma(value: str | None, default: float, name: str) -> float | None:
     return v
 
 
-def _up(value: str | None) -> tuple[float, float, float] | None:
+def parse_up(value: str | None) -> tuple[float, float, float] | None:
     from kinograph.errors import InputError
 
     if value is None:
@@ -94,7 +94,7 @@ def fit(
     cfg = FitConfig(
         sigma_pos=_sigma(sigma_pos, FitConfig.sigma_pos, "--sigma-pos"),
         sigma_rot=_sigma(sigma_rot, FitConfig.sigma_rot, "--sigma-rot"),
-        up=_up(up),
+        up=parse_up(up),
         seed=seed,
     )
     tracks = _read_tracks(files)
@@ -180,7 +180,7 @@ def structure(
     cfg = FitConfig(
         sigma_pos=_sigma(sigma_pos, FitConfig.sigma_pos, "--sigma-pos"),
         sigma_rot=_sigma(sigma_rot, FitConfig.sigma_rot, "--sigma-rot"),
-        up=_up(up),
+        up=parse_up(up),
         seed=seed,
     )
     tracks = _read_tracks(files)

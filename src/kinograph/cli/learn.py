@@ -53,19 +53,36 @@ def _pick_caption(demo, caption: Optional[str], captions_file: Optional[Path]) -
     return demo.captions[0] if demo.captions else None
 
 
+def _learn_options(language: str, backend: str, up: str | None):
+    """LearnOptions for ``--up``: None / ``auto`` = estimated from depth, ``none`` = axes free,
+    ``X,Y,Z`` = the given vertical in camera0 (e.g. from the robot's IMU)."""
+    from dataclasses import replace
+
+    from kinograph.cli.kinematics import parse_up
+    from kinograph.pipeline import LearnOptions
+
+    opts = LearnOptions(language=language, backend=backend)
+    if up is None or up.strip().lower() == "auto":
+        return opts
+    vision = replace(opts.vision, estimate_up=False)
+    if up.strip().lower() == "none":
+        return replace(opts, vision=vision)
+    return replace(opts, vision=vision, fusion=replace(opts.fusion, fit=replace(opts.fusion.fit, up=parse_up(up))))
+
+
 def run_learn(demo_path: Path, caption, captions_file, language: str, backend: str, out: Path, force: bool,
-              console, quiet: bool = False):
+              console, quiet: bool = False, up: str | None = None):
     """Learn one demo and write graph.json, model.urdf and overlay.png atomically into ``out``."""
     from kinograph.export import write_graph_json, write_urdf
     from kinograph.export.overlay import overlay_png
     from kinograph.export.replay import replay_error
     from kinograph.io.atomic import output_dir, write_bytes
     from kinograph.io.demo import Demo
-    from kinograph.pipeline import LearnOptions, learn
+    from kinograph.pipeline import learn
 
+    opts = _learn_options(language, backend, up)
     demo = Demo.open(demo_path)
     text = _pick_caption(demo, caption, captions_file)
-    opts = LearnOptions(language=language, backend=backend)
     t0 = time.perf_counter()
     with _progress(console) as prog:
         task = prog.add_task("vision: tracking features", total=demo.n_frames)
@@ -79,7 +96,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
             "language": language if text else "none",
             "backend": backend,
             "n_parts": result.perception.n_parts,
-            "up": result.perception.up_list,
+            "up": None if result.up is None else list(result.up),
             "assignment": dict(result.fusion.assignment),
             "mentions": [m.to_dict() for m in result.mentions],
             "seconds": elapsed,
@@ -98,8 +115,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
             t.add_row(j.parent, j.child, f"[bold]{j.type}[/bold]", _vec(j.axis) if j.type != "rigid" else "—",
                       _vec(j.origin), _range(j), j.evidence, held.get(j.params.get("axis_variant"), "—"))
         console.print(t)
-        up = result.perception.up_list
-        console.print("vertical (up, camera0): " + (_vec(up) if up is not None else "not determined (axes free)"))
+        console.print("vertical (up, camera0): " + (_vec(result.up) if result.up is not None else "none (axes free)"))
         if text:
             console.print(f"caption ({language}): {text}")
         console.print(f"URDF replay error: median {1000 * med:.1f} mm, max {1000 * mx:.1f} mm")
@@ -116,13 +132,17 @@ def learn(
     backend: str = typer.Option("glove", "--backend", help="Word embeddings for hard/soft: glove or minilm (extra)."),
     out: Optional[Path] = typer.Option(None, "--out", help="Output directory (default: ./learned-<demo name>)."),
     force: bool = typer.Option(False, "--force", help="Replace a non-empty output directory."),
+    up: Optional[str] = typer.Option(None, "--up", metavar="auto|none|X,Y,Z", help=(
+        "The vertical (against gravity) in the camera frame of the first image, held as a joint-axis prior: "
+        "'auto' (default) estimates it from the first depth image, 'none' leaves every axis free, X,Y,Z gives it "
+        "(e.g. from the robot's IMU).")),
 ) -> None:
     """Learn the kinematic model of the object in DEMO: vision → model fitting → language → fusion.
 
     Writes graph.json (camera frame of the first image, OpenCV axes, metres), model.urdf and overlay.png.
     """
     out = out or Path(f"learned-{demo.resolve().name}")
-    run_learn(demo, caption, captions_file, language, backend, out, force, make_console())
+    run_learn(demo, caption, captions_file, language, backend, out, force, make_console(), up=up)
 
 
 # The demo's scene: the paper preset's office_chair_02 (`kinograph dataset --preset paper`). On the
