@@ -94,11 +94,6 @@ class Perception:
     def n_parts(self) -> int:
         return len(self.parts)
 
-    @property
-    def up_list(self) -> list[float] | None:
-        """``up`` for JSON (a list, or None)."""
-        return None if self.up is None else [float(x) for x in self.up]
-
     def tracks(self, include_world: bool = True) -> dict[str, PoseTrack]:
         """Part tracks keyed by name, plus (by default) the static ``world`` (identity poses) —
         the input of :func:`kinograph.kinematics.select_structure`."""
@@ -603,7 +598,7 @@ def perception_to_dict(p: Perception, with_tracks: bool = True) -> dict[str, Any
         "rejected": [{"cluster": r.cluster, "reason": r.reason, "n_trajectories": r.n_trajectories,
                       "frames_seen": r.frames_seen, **{k: float(v) for k, v in r.detail.items()}} for r in p.rejected],
         "n_trajectories": int(p.trajectories.n_tracks),
-        "up": p.up_list,
+        "up": None if p.up is None else [float(x) for x in p.up],
         "timings_s": {k: round(float(v), 4) for k, v in p.timings.items()},
     }
     for part in p.parts:
