@@ -28,8 +28,9 @@ import numpy as np
 def surface_normals(depth: np.ndarray, camera, window: int = 31, step: int = 8,
                     max_depth: float = 8.0) -> tuple[np.ndarray, np.ndarray]:
     """Unit normals (k, 3) of the planes fitted to ``window``² patches on a ``step``-pixel grid, and
-    their flatness (k,) — the plane's RMS residual over the patch's extent (small = planar).
-    Patches with a missing reading, a depth edge or too little extent are left out."""
+    their flatness (k,) — the plane's RMS residual over the patch's extent (small = planar; a
+    patch across a depth edge is not). Patches with a missing reading or too little extent are
+    left out."""
     z = cv2.medianBlur(np.ascontiguousarray(depth, dtype=np.float32), 5).astype(np.float64)
     valid = np.isfinite(z) & (z > 0.1) & (z < max_depth)
     z = np.where(valid, z, 0.0)
@@ -71,12 +72,11 @@ def estimate_up(depth: np.ndarray, camera, inlier_deg: float = 15.0, max_flatnes
         return None
     up = np.array([0.0, -1.0, 0.0])
     c_in, s_in = np.cos(np.radians(inlier_deg)), np.sin(np.radians(inlier_deg))
-    first = True
-    for _ in range(iterations):
+    for k in range(iterations):
+        a = np.radians(45.0 if k == 0 else inlier_deg)  # the first split is by the nearer of the two
         d = np.abs(n @ up)
-        hor = d > (np.cos(np.radians(45.0)) if first else c_in)   # normals of horizontal surfaces
-        ver = d < (np.sin(np.radians(45.0)) if first else s_in)   # normals of vertical surfaces
-        first = False
+        hor = d > np.cos(a)   # normals of horizontal surfaces
+        ver = d < np.sin(a)   # normals of vertical surfaces
         M = n[hor].T @ n[hor] - n[ver].T @ n[ver]
         w, V = np.linalg.eigh(M)
         new = V[:, -1] * (1.0 if V[1, -1] < 0 else -1.0)
