@@ -172,7 +172,7 @@ def test_cli_up_option(cli):
 @pytest.mark.parametrize("full_pose", [True, False])
 def test_motionless_tracks_stay_rigid_with_the_vertical_known(full_pose):
     # σ-matched noise: a held axis must not turn a track that free axes call rigid into a joint
-    # (with the motion margin of models._moves at 1 instead of 3, some of these turn prismatic)
+    # (models._moves keeps the held variants off tracks whose range is inside the noise)
     cfg = FitConfig(sigma_pos=0.01, sigma_rot=0.05)
     rigid_free = rigid_held = 0
     for seed in range(20):

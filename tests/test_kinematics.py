@@ -114,3 +114,15 @@ def test_invariant_under_rigid_change_of_world_frame(seed, type, full_pose):
         d = (R @ a.best.origin + t) - b.best.origin
         d = d - np.dot(d, b.best.axis) * b.best.axis
         assert np.linalg.norm(d) < 0.01
+
+
+@pytest.mark.parametrize("noise", [0.002, 0.005])
+@pytest.mark.parametrize("full_pose", [True, False])
+def test_motionless_track_is_rigid_when_noise_is_below_sigma(noise, full_pose):
+    # default σ (1 cm, 0.05 rad) above the track's noise: a 1-DOF model's range shrinks inside the
+    # noise, and the exact marginal along its motion then gives it nothing for projecting the noise
+    # onto its axis (with the former capped range cost: 10/20 and 2/20 rigid with full poses)
+    for seed in range(20):
+        track, _ = make_track("rigid", 100, rng=np.random.default_rng(seed), noise_pos=noise, noise_rot=0.02,
+                              full_pose=full_pose)
+        assert fit_all(track, FitConfig()).best.type == "rigid", seed

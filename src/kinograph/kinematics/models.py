@@ -345,8 +345,11 @@ class _Model:
 
         p(x | M) = ∫ N(x; f(q), Σ) U(q; [q_lo, q_hi]) dq ≈ N(x; f(q̂), Σ) · √(2π) / (|J|_Σ Δq):
         a 1-DOF model does not get the projection along its own motion for free — it pays for the
-        range it needs. Capped at 0 (a range shorter than the noise costs nothing), so a 1-DOF model
-        of a motionless track scores like the rigid one before the k log n penalty. The range is the
+        range it needs. The logterm returned here is that approximation, capped at 0; :meth:`score`
+        uses the exact integral along the motion instead (the normal CDF between the range's ends,
+        :func:`_log_ndtr_diff`), which for a range shorter than the noise becomes a Gaussian about
+        the range, so a 1-DOF model of a motionless track gains nothing from projecting its noise
+        onto the axis and scores like the rigid one before the k log n penalty. The range is the
         0.5–99.5 % quantile span of the inliers' q, so one stray point cannot stretch it.
         """
         v = self.speed(prm, sp, sr, has_rot)
@@ -370,7 +373,9 @@ class _Model:
 
     def score(self, prm, P, Q, inlier, sp, sr, has_rot, residuals=None, span=None):
         """(q, d2p, d2r, log-inlier-density, span) for every observation, with the joint range applied:
-        a pose beyond the observed range [lo, hi] is compared with the range's end (joint limits).
+        the density along the motion is the exact marginal over q uniform on [lo, hi] (a pose beyond
+        the range falls off as a Gaussian tail from the range's end: joint limits); the returned d2p
+        adds that distance beyond the end (for the reported position error).
         ``residuals`` = a precomputed ``sq_residuals`` result; ``span`` = (lo, hi, logterm) to reuse."""
         q, d2p, d2r = residuals if residuals is not None else self.sq_residuals(prm, P, Q, sp, sr)
         d2p = np.nan_to_num(d2p, nan=1e12)
@@ -380,11 +385,29 @@ class _Model:
             lo, hi, term, _ = self.latent(prm, q, inlier, sp, sr, has_rot)
             span = (lo, hi, term)
         lo, hi, term = span
-        if v is not None:
-            qq = np.unwrap(q) if self.name == "revolute" else q
-            beyond = np.maximum(0.0, np.maximum(qq - hi, lo - qq)) * v
-            d2p = d2p + beyond * beyond
-        return q, d2p, d2r, _inlier_logpdf(d2p, d2r, sp, sr, has_rot) + term, span
+        ll = _inlier_logpdf(d2p, d2r, sp, sr, has_rot)
+        if v is None:
+            return q, d2p, d2r, ll + term, span
+        qq = np.unwrap(q) if self.name == "revolute" else q
+        # along the motion: the residuals above are at the projection q̂; the latent q is uniform
+        # over [lo, hi], so in noise units s = v q the density of s(q̂) is (Φ(s_hi − s) − Φ(s_lo − s)) / L
+        # (L = v Δq) — ≈ 1 / L inside a long range, a Gaussian about the range for a short one
+        # (so a motionless track gains nothing from projecting its noise onto the axis)
+        L = max(v * (hi - lo), 1e-12)
+        ll = ll + 0.5 * np.log(2 * np.pi) + _log_ndtr_diff((hi - qq) * v, (lo - qq) * v) - np.log(L)
+        beyond = np.maximum(0.0, np.maximum(qq - hi, lo - qq)) * v
+        return q, d2p + beyond * beyond, d2r, ll, span
+
+
+def _log_ndtr_diff(b: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """log(Φ(b) − Φ(a)) for b ≥ a, accurate in both tails and for b ≈ a (Φ the normal CDF)."""
+    from scipy.special import log_ndtr
+
+    flip = a > 0  # Φ(b) − Φ(a) = Φ(−a) − Φ(−b): keep the arguments on the accurate side
+    hi = np.where(flip, -a, b)
+    lo = np.where(flip, -b, a)
+    lh, ll = log_ndtr(hi), log_ndtr(lo)
+    return lh + np.log(np.maximum(-np.expm1(ll - lh), 1e-300))
 
 
 def _take(prm: dict, h: int) -> dict:
@@ -747,13 +770,12 @@ def fit_model(track: PoseTrack, type: str, config: FitConfig = FitConfig(), _sig
     return min([free, *held], key=lambda f: f.bic)
 
 
-def _moves(fit: FitResult, margin: float = 3.0) -> bool:
-    """Whether a 1-DOF fit's range is clearly longer than the noise: range × speed ≥ ``margin`` ×
-    √(2π) (√(2π) is where the range cost of :meth:`_Model.latent` stops being capped). Only a
-    motion that is there can be held to the vertical: on a motionless track the free q per pose
-    absorbs noise along the axis for nothing, and a held model, with fewer parameters, would then
-    beat rigid (of 20 motionless synthetic 100-pose tracks with 1 cm noise, σ_pos = 1 cm: with a
-    margin of 2, 3 turn prismatic or revolute; with 3, none)."""
+def _moves(fit: FitResult, margin: float = 1.0) -> bool:
+    """Whether a 1-DOF fit's range is longer than the noise: range × speed ≥ ``margin`` × √(2π).
+    Only a motion that is there can be held to the vertical: a held model of a motionless track
+    fits it as well as rigid (its range shrinks to the noise) with fewer counted parameters than
+    rigid (k counts no range), so it would beat rigid (with the margin at 0, 18 of 20 motionless
+    full-pose tracks with 2 mm noise under σ_pos = 1 cm turn prismatic or revolute; at 1, none)."""
     model = _MODELS[fit.type]
     v = model.speed(fit.params["_prm"], fit.sigma_pos, fit.sigma_rot, fit.params["_prm"].get("o") is not None)
     return v is not None and v * (fit.range[1] - fit.range[0]) >= margin * np.sqrt(2 * np.pi)
