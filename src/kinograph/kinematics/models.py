@@ -341,25 +341,24 @@ class _Model:
         return None
 
     def latent(self, prm, q, inlier, sp, sr, has_rot):
-        """Configuration range and its log-marginal term: (q_lo, q_hi, logterm, speed).
+        """Configuration range and speed: (q_lo, q_hi, speed); (0, 0, None) without a configuration.
 
-        p(x | M) = ∫ N(x; f(q), Σ) U(q; [q_lo, q_hi]) dq ≈ N(x; f(q̂), Σ) · √(2π) / (|J|_Σ Δq):
-        a 1-DOF model does not get the projection along its own motion for free — it pays for the
-        range it needs. The logterm returned here is that approximation, capped at 0; :meth:`score`
-        uses the exact integral along the motion instead (the normal CDF between the range's ends,
-        :func:`_log_ndtr_diff`), which for a range shorter than the noise becomes a Gaussian about
-        the range, so a 1-DOF model of a motionless track gains nothing from projecting its noise
-        onto the axis and scores like the rigid one before the k log n penalty. The range is the
-        0.5–99.5 % quantile span of the inliers' q, so one stray point cannot stretch it.
+        p(x | M) = ∫ N(x; f(q), Σ) U(q; [q_lo, q_hi]) dq: a 1-DOF model does not get the projection
+        along its own motion for free — it pays for the range it needs. :meth:`score` evaluates the
+        integral exactly along the motion (the normal CDF between the range's ends,
+        :func:`_log_ndtr_diff`): ≈ √(2π) / (|J|_Σ Δq) inside a long range, a Gaussian about the range
+        for one shorter than the noise, so a 1-DOF model of a motionless track gains nothing from
+        projecting its noise onto the axis and scores like the rigid one before the k log n penalty.
+        The range is the 0.5–99.5 % quantile span of the inliers' q, so one stray point cannot
+        stretch it.
         """
         v = self.speed(prm, sp, sr, has_rot)
         if v is None:
-            return 0.0, 0.0, 0.0, None
+            return 0.0, 0.0, None
         qq = np.unwrap(q) if self.name == "revolute" else q
         sel = qq[inlier] if inlier.sum() >= 2 else qq
         lo, hi = np.quantile(sel, [0.005, 0.995])
-        s2pi = np.sqrt(2 * np.pi)
-        return float(lo), float(hi), float(np.log(s2pi) - np.log(max(v * (hi - lo), s2pi))), v
+        return float(lo), float(hi), v
 
     def sq_residuals(self, prm, P, Q, sp, sr):
         """(q, |Δp|²/σp², |Δr|²/σr²) of observations against their projections onto the model."""
@@ -376,18 +375,17 @@ class _Model:
         the density along the motion is the exact marginal over q uniform on [lo, hi] (a pose beyond
         the range falls off as a Gaussian tail from the range's end: joint limits); the returned d2p
         adds that distance beyond the end (for the reported position error).
-        ``residuals`` = a precomputed ``sq_residuals`` result; ``span`` = (lo, hi, logterm) to reuse."""
+        ``residuals`` = a precomputed ``sq_residuals`` result; ``span`` = (lo, hi) to reuse."""
         q, d2p, d2r = residuals if residuals is not None else self.sq_residuals(prm, P, Q, sp, sr)
         d2p = np.nan_to_num(d2p, nan=1e12)
         d2r = np.nan_to_num(d2r, nan=1e12)
         v = self.speed(prm, sp, sr, has_rot)
         if span is None:
-            lo, hi, term, _ = self.latent(prm, q, inlier, sp, sr, has_rot)
-            span = (lo, hi, term)
-        lo, hi, term = span
+            span = self.latent(prm, q, inlier, sp, sr, has_rot)[:2]
+        lo, hi = span
         ll = _inlier_logpdf(d2p, d2r, sp, sr, has_rot)
         if v is None:
-            return q, d2p, d2r, ll + term, span
+            return q, d2p, d2r, ll, span
         qq = np.unwrap(q) if self.name == "revolute" else q
         # along the motion: the residuals above are at the projection q̂; the latent q is uniform
         # over [lo, hi], so in noise units s = v q the density of s(q̂) is (Φ(s_hi − s) − Φ(s_lo − s)) / L
@@ -820,7 +818,7 @@ def _fit(track: PoseTrack, t: PoseTrack, type: str, model: "_Model", config: Fit
         q, d2p, d2r, ll_in, span = model.score(prm, P, Q, w > 0.5, sp, sr, has_rot)
         logL, w, gamma = _em(ll_in, ll_out, config.em_iterations)
     prm, q, axis, origin, extras = model.finalize(prm, q, P, Q)
-    lo, hi, term, _ = model.latent(prm, q, w > 0.5, sp, sr, has_rot)  # same span, re-zeroed q
+    lo, hi, _ = model.latent(prm, q, w > 0.5, sp, sr, has_rot)  # same span, re-zeroed q
 
     # configuration and inlier flags of every valid pose (not just the kept ones)
     res_all = model.sq_residuals(prm, P_all, Q_all, sp, sr)
@@ -829,7 +827,7 @@ def _fit(track: PoseTrack, t: PoseTrack, type: str, model: "_Model", config: Fit
         q_all = np.unwrap(q_all)
         q_all = q_all - q_all[0]
     _, d2p_all, d2r_all, a_all, _ = model.score(
-        prm, P_all, Q_all, None, sp, sr, has_rot, residuals=(q_all, res_all[1], res_all[2]), span=(lo, hi, term)
+        prm, P_all, Q_all, None, sp, sr, has_rot, residuals=(q_all, res_all[1], res_all[2]), span=(lo, hi)
     )
     a_all = np.log1p(-gamma) + a_all
     post_all = np.exp(a_all - np.logaddexp(a_all, np.log(gamma) + ll_out))
