@@ -174,3 +174,10 @@ def test_groundtruth_validation():
 def test_not_a_directory(tmp_path):
     with pytest.raises(InputError, match="not a demonstration directory"):
         Demo.open(tmp_path / "nope")
+
+
+def test_captions_with_a_byte_order_mark(tmp_path):
+    """A Windows editor's UTF-8 BOM and CRLF line ends are not part of the caption."""
+    _write(tmp_path)
+    (tmp_path / "captions.txt").write_bytes("\ufeffThe door swings open.\r\nShe opens it.\r\n".encode())
+    assert Demo.open(tmp_path).captions == ["The door swings open.", "She opens it."]

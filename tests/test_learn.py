@@ -172,7 +172,43 @@ def test_object_that_never_moves(door, tmp_path, cli):
             for f in sorted((out / sub).glob("*.png"))[1:]:
                 shutil.copyfile(first, f)  # every frame is the first one: nothing moves
     code, _, err = cli(["learn", str(out), "--out", str(tmp_path / "o")])
-    assert code == 2 and "no moving part found" in err
+    assert code == 2 and "no moving part found" in err and "never moves" in err
+
+
+def _copy_demo(door, dst, n=None):
+    import shutil
+
+    shutil.copytree(door.path, dst)
+    if n is not None:  # keep the first n frames
+        for sub in ("rgb", "depth", "mask"):
+            for f in sorted((dst / sub).glob("*.png"))[n:]:
+                f.unlink()
+    return dst
+
+
+def test_no_part_says_why(door, tmp_path, cli):
+    """The one-line error names the likely cause: depth in the wrong units, too few frames."""
+    import cv2
+    import numpy as np
+
+    zero = _copy_demo(door, tmp_path / "zero", n=20)
+    for f in (zero / "depth").glob("*.png"):
+        cv2.imwrite(str(f), np.zeros((H, W), np.uint16))
+    code, _, err = cli(["learn", str(zero), "--out", str(tmp_path / "o1")])
+    assert code == 2 and "depth/000000.png" in err and "depth_scale" in err, err
+    assert len(err.strip().splitlines()) == 1
+
+    two = _copy_demo(door, tmp_path / "two", n=2)
+    code, _, err = cli(["learn", str(two), "--out", str(tmp_path / "o2")])
+    assert code == 2 and "only 2 frames" in err, err
+    assert not (tmp_path / "o1").exists() and not (tmp_path / "o2").exists()
+
+
+def test_unreadable_frame_is_one_line(door, tmp_path, cli):
+    bad = _copy_demo(door, tmp_path / "bad", n=12)
+    (bad / "rgb" / "000005.png").write_bytes(b"\x89PNG\r\n\x1a\nbroken")
+    code, _, err = cli(["learn", str(bad), "--out", str(tmp_path / "o")])
+    assert code == 2 and err.strip() == f"kinograph: {bad / 'rgb' / '000005.png'}: unreadable PNG"
 
 
 def test_demo_command_small(tmp_path, cli):

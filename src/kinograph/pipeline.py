@@ -18,6 +18,7 @@ from kinograph.kinematics import Selection, fit_pairs
 from kinograph.language import Mention, ground_caption, make_grounder
 from kinograph.types import KinematicGraph
 from kinograph.vision import Perception, VisionConfig, perceive
+from kinograph.vision.pipeline import why_no_parts
 
 LANGUAGE_MODES = ("none", "dictionary", "hard", "soft")
 
@@ -56,7 +57,7 @@ def learn(
         raise KinographError(f"--language: expected one of {', '.join(LANGUAGE_MODES)}, got {options.language!r}")
     perception = perception or perceive(demo, options.vision, progress)             # D_v
     if perception.n_parts == 0:
-        raise KinographError(f"{demo.path}: no moving part found (nothing in the video moves rigidly)")
+        raise KinographError(f"{demo.path}: no moving part found: {why_no_parts(perception, options.vision)}")
     tracks = perception.tracks()                                                      # world + parts
     config = scene_fusion_config(options.fusion, perception)                          # + the vertical
     selections = fit_pairs(tracks, config.fit)                                        # θ̂, BIC per model

@@ -47,8 +47,11 @@ from kinograph.cli import evaluation as _evaluation  # noqa: E402,F401
 def main(argv: list[str] | None = None) -> None:
     """Entry point. Usage errors are click's (message + exit 2, help for no arguments); our own
     :class:`KinographError` becomes one line on stderr and exit 2."""
+    import cv2
+
     from kinograph.errors import KinographError
 
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)  # unreadable files: our message only
     try:
         app(args=argv, standalone_mode=True)
     except SystemExit as e:  # click ends every run with sys.exit; success returns normally

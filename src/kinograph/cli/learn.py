@@ -44,7 +44,7 @@ def _pick_caption(demo, caption: Optional[str], captions_file: Optional[Path]) -
         return caption
     if captions_file is not None:
         try:
-            lines = [ln.strip() for ln in captions_file.read_text(encoding="utf-8").splitlines() if ln.strip()]
+            lines = [ln.strip() for ln in captions_file.read_text(encoding="utf-8-sig").splitlines() if ln.strip()]
         except (OSError, UnicodeDecodeError) as e:
             raise InputError(f"{captions_file}: cannot read ({e.__class__.__name__})") from None
         if not lines:

@@ -84,6 +84,10 @@ def perceive(
     con = Console()
     con.print(f"[bold]{demo}[/]: {p.n_frames} frames, {p.trajectories.n_tracks} trajectories, "
               f"N_v = [bold]{p.n_parts}[/] part(s)")
+    if p.n_parts == 0:
+        from kinograph.vision.pipeline import why_no_parts
+
+        con.print(f"[yellow]no part: {why_no_parts(p, cfg)}[/]")
     t = Table("part", "trajectories", "frames seen", "max motion [m]", "max rotation [deg]", "rigid rms [mm]")
     import math
 

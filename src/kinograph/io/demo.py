@@ -417,7 +417,7 @@ class Demo:
         cap_path = p / "captions.txt"
         if cap_path.exists():
             try:
-                text = cap_path.read_text(encoding="utf-8")
+                text = cap_path.read_text(encoding="utf-8-sig")  # -sig: a Windows editor's BOM
             except (OSError, UnicodeDecodeError) as e:
                 raise InputError(f"{cap_path}: cannot read ({e})") from None
             captions = [ln.strip() for ln in text.splitlines() if ln.strip()]

@@ -555,13 +555,40 @@ def perceive(demo, config: VisionConfig = VisionConfig(), progress: Callable[[in
     stats.update({"n_trajectories": traj.n_tracks, "n_clusters": clus.n_clusters, "trajectory_bytes": traj.nbytes,
                   "background_trajectories": int(base.n_tracks) if base is not None else 0})
     up = None
-    if config.estimate_up and T > 0:
-        from kinograph.vision.gravity import estimate_up
+    if T > 0:
+        z = next(iter(demo.frames(stop=1))).depth
+        read = z > 0
+        stats["depth_in_range"] = float(np.mean(read & (z >= config.min_depth) & (z <= config.max_depth)))
+        stats["depth_median_m"] = float(np.median(z[read])) if read.any() else 0.0
+        if config.estimate_up:
+            from kinograph.vision.gravity import estimate_up
 
-        t = time.perf_counter()
-        up = estimate_up(next(iter(demo.frames(stop=1))).depth, demo.camera)
-        timings["up"] = time.perf_counter() - t
+            t = time.perf_counter()
+            up = estimate_up(z, demo.camera)
+            timings["up"] = time.perf_counter() - t
     return Perception(parts, background, bg, rejected, traj, clus, n, timings, stats, up)
+
+
+def why_no_parts(p: Perception, config: VisionConfig = VisionConfig()) -> str:
+    """One line saying why ``p`` has no part: too few frames, depth outside the working range
+    (wrong depth_scale?), no trackable texture, or what the clusters were rejected for."""
+    if p.n_frames < config.min_track_frames:
+        return f"only {p.n_frames} frames; a part must be seen in at least {config.min_track_frames}"
+    frac = p.stats.get("depth_in_range")
+    if frac is not None and frac < 0.05:
+        med = p.stats.get("depth_median_m", 0.0)
+        return (f"depth/000000.png: {100 * frac:.1f} % of the pixels have depth in {config.min_depth:g}–"
+                f"{config.max_depth:g} m (median reading {med:.3g} m): check depth_scale in camera.json")
+    if p.trajectories.n_tracks == 0:
+        return "no feature could be tracked in 3-D (images without texture?)"
+    if not p.rejected:
+        return "every tracked feature stays with the static scene (the object never moves?)"
+    counts: dict[str, int] = {}
+    for r in p.rejected:
+        key = r.reason.split(" (")[0].split(";")[0]
+        counts[key] = counts.get(key, 0) + 1
+    return "nothing in the video moves rigidly (moving clusters rejected: " + ", ".join(
+        f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1])) + ")"
 
 
 def track_to_dict(tr: PoseTrack) -> dict[str, Any]:
