@@ -119,3 +119,18 @@ def test_relative_track():
     p, q = se3.compose(a.positions, a.orientations, rel.positions, rel.orientations)
     assert np.allclose(p, b.positions)
     assert np.allclose(se3.quat_angle(q, b.orientations), 0, atol=1e-6)
+
+
+def test_track_in_millimetres_is_refused(tmp_path):
+    """A drawer's 30 cm pull written in millimetres would be fitted as rigid (every pose an
+    outlier): refuse it with the likely cause, unless the caller lifts the limit."""
+    from kinograph.kinematics import fit_all
+
+    x = np.linspace(0.0, 0.3, 40)
+    metres = np.c_[x, np.zeros(40), np.full(40, 2.0)]
+    assert fit_all(PoseTrack(metres)).best.type == "prismatic"
+    f = tmp_path / "drawer_mm.log"
+    f.write_text("\n".join(" ".join(f"{v:.3f}" for v in row) for row in 1000 * metres) + "\n")
+    with pytest.raises(InputError, match=r"drawer_mm\.log: positions span 300 m .*millimetres"):
+        read_track(f)
+    assert len(read_track(f, max_span=None)) == 40

@@ -8,6 +8,9 @@
   "timestamps": [...] | null}`` or a bare list of 3- or 7-number rows.
 
 Positions in metres, quaternions (x, y, z, w); non-unit quaternions are normalised with a warning.
+A track whose positions span more than ``MAX_SPAN`` (10 m) is refused: no articulated part moves
+that far, and a track in millimetres read as metres would otherwise be fitted as rigid (every
+pose an outlier of the 1 m outlier cube) — a silently wrong answer.
 """
 
 from __future__ import annotations
@@ -23,9 +26,12 @@ import numpy as np
 from kinograph.errors import InputError
 from kinograph.types import PoseTrack
 
+MAX_SPAN = 10.0  # metres
 
-def read_track(path: str | Path, min_poses: int = 3) -> PoseTrack:
-    """Read one track file; raise :class:`InputError` (``FILE:LINE: problem``) on bad input."""
+
+def read_track(path: str | Path, min_poses: int = 3, max_span: float | None = MAX_SPAN) -> PoseTrack:
+    """Read one track file; raise :class:`InputError` (``FILE:LINE: problem``) on bad input
+    (``max_span``: refuse positions spanning more metres than this; None = no limit)."""
     path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: no such file")
@@ -42,7 +48,12 @@ def read_track(path: str | Path, min_poses: int = 3) -> PoseTrack:
         rows, ts, lines = _parse_json(path, text)
     else:
         rows, ts, lines = _parse_text(path, text)
-    return _make_track(path, rows, ts, lines, min_poses)
+    track = _make_track(path, rows, ts, lines, min_poses)
+    span = float(np.linalg.norm(np.ptp(track.positions, axis=0)))
+    if max_span is not None and span > max_span:
+        raise InputError(f"{path}: positions span {span:.4g} m — tracks are in metres "
+                         f"(millimetres? divide by 1000)")
+    return track
 
 
 def _parse_text(path: Path, text: str):
