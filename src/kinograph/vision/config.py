@@ -63,6 +63,9 @@ class VisionConfig:
                         (the hand/arm) and rejected.
       min_attached_ratio, hand_radius (m), hand_rotation (rad): hand/arm rejection rules, see
                         docs/vision.md.
+      entry_exit_speed: (m/s; a rotation counts at 0.2 m from its axis) a part that appears after
+                        the first frames and vanishes before the last ones, moving faster than
+                        this over its first and its last 5 seen frames, is the arm (0 = off).
       ransac_iterations, ransac_threshold (m): Kabsch-RANSAC per frame; a feature at depth z is an
                         inlier within ransac_threshold + 3·√2·σ(z).
       depth_sigma0, depth_sigma2: noise model of a lifted feature, σ(z) = σ0 + σ2·z² metres
@@ -118,6 +121,7 @@ class VisionConfig:
     min_attached_ratio: float = 0.5
     hand_radius: float = 0.15
     hand_rotation: float = 0.15
+    entry_exit_speed: float = 0.15
     ransac_iterations: int = 40
     max_pose_tracks: int = 150
     ransac_threshold: float = 0.01

@@ -326,6 +326,24 @@ def moving_frames(m: ClusterMotion, window: int = 3, threshold: float = 0.01) ->
     return out
 
 
+def end_speeds(track: PoseTrack, k: int = 5, lever: float = 0.2, fps: float = 30.0) -> tuple[float, float]:
+    """Mean speed (m/s; a rotation counts as the motion of a point ``lever`` m from its axis) over
+    the first and the last ``k`` frames a track is seen."""
+    v = np.flatnonzero(track.valid)
+    if len(v) < 2:
+        return 0.0, 0.0
+    k = min(k, len(v) - 1)
+    P, Q = track.positions, track.orientations
+
+    def speed(i: int, j: int) -> float:
+        d = float(np.linalg.norm(P[j] - P[i]))
+        if Q is not None:
+            d += lever * float(se3.quat_angle(Q[j:j + 1], Q[i:i + 1])[0])
+        return d * fps / max(1, j - i)
+
+    return speed(v[0], v[k]), speed(v[-1 - k], v[-1])
+
+
 def follower_spread(h: ClusterMotion, p: ClusterMotion) -> tuple[float, float, int]:
     """How loosely cluster ``h`` follows part ``p`` while ``p`` moves: the 90th percentile of
     the distance of h's reference point (expressed in p's moving frame) from its median (m),
@@ -446,6 +464,19 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
                 rejected.append(Rejected(p.cluster, f"follows cluster {p2.cluster} loosely while it moves (hand)",
                                          p.n_trajectories, p.frames_seen, {"follow_spread_m": spread, "follow_rotation_rad": rot}))
                 break
+    # hand/arm, third rule: an arm enters the view moving and leaves it moving; an object part is
+    # at rest before it is grasped or after it is let go. A part seen in the first or the last
+    # frames is not judged (a video cut to the motion starts and ends moving).
+    if cfg.entry_exit_speed > 0:
+        for p in parts:
+            v = np.flatnonzero(p.track.valid)
+            if p.name in drop or v[0] < 3 or v[-1] > T - 4:
+                continue
+            a, b = end_speeds(p.track)
+            if min(a, b) > cfg.entry_exit_speed:
+                drop.add(p.name)
+                rejected.append(Rejected(p.cluster, "moving when first and last seen (hand/arm)",
+                                         p.n_trajectories, p.frames_seen, {"entry_speed": a, "exit_speed": b}))
     parts = [p for p in parts if p.name not in drop]
     parts.sort(key=lambda p: -p.n_trajectories)
     parts = [replace(p, name=f"part{i + 1}", track=replace(p.track, name=f"part{i + 1}")) for i, p in enumerate(parts)]
