@@ -236,3 +236,69 @@ def test_free_body_split_keeps_the_door_and_drops_the_hand_mixed_into_it():
     fit = fit_pairs({"world": world_track, "part1": piece.track}, FitConfig())[("world", "part1")].best
     assert fit.type == "revolute"
     assert np.degrees(np.arccos(min(1.0, abs(fit.axis @ [0.0, 1.0, 0.0])))) < 3.0
+
+
+def _door_and_arm_trajectories(T, door_moves_at_ends=False, seed=5):
+    """A door (40 features) swinging 1 rad about a vertical hinge, a static scene (30 features) and
+    an arm segment (12 features, rigid) that enters the view at frame 20 sliding 0.6 m/s along a
+    straight line and leaves it at frame 80, still moving. ``door_moves_at_ends``: the video is
+    cut to the door's motion (it swings from the first frame to the last)."""
+    from kinograph.vision.tracking import Trajectories
+
+    rng = np.random.default_rng(seed)
+    hinge = np.array([-0.4, 0.0, 2.0])
+    if door_moves_at_ends:
+        ang = np.linspace(0.0, 1.0, T)
+    else:
+        ang = np.r_[np.zeros(20), np.linspace(0.0, 1.0, T - 40), np.ones(20)]
+
+    def rot_y(a):
+        c, s = np.cos(a), np.sin(a)
+        return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+
+    door = hinge + rng.uniform([0.05, -0.4, -0.01], [0.6, 0.4, 0.01], (40, 3))
+    arm = np.array([0.8, -0.5, 1.4]) + rng.uniform(-0.08, 0.08, (12, 3))
+    world = rng.uniform([-1.0, -0.8, 2.6], [1.0, 0.8, 3.0], (30, 3))
+    frames, tracks, xyz = [], [], []
+    for f in range(T):
+        for i, p in enumerate(door):
+            frames.append(f), tracks.append(i), xyz.append(hinge + rot_y(ang[f]) @ (p - hinge) + rng.normal(0, 0.001, 3))
+        if 20 <= f < 80:
+            for i, p in enumerate(arm):
+                frames.append(f), tracks.append(40 + i), xyz.append(p + [0.0, 0.02 * (f - 20), 0.0] + rng.normal(0, 0.001, 3))
+        for i, p in enumerate(world):
+            frames.append(f), tracks.append(52 + i), xyz.append(p + rng.normal(0, 0.001, 3))
+    order = np.lexsort((np.array(tracks), np.array(frames)))
+    return Trajectories(np.array(frames, np.int32)[order], np.array(tracks, np.int32)[order],
+                        np.array(xyz, np.float32)[order], np.zeros((len(xyz), 2), np.float32), T, 82)
+
+
+def test_a_part_that_enters_and_leaves_the_view_moving_is_the_arm():
+    """The arm segment slides along a line (a 1-DOF path, far from the door: no other hand rule
+    applies); it is kept without the entry/exit rule and rejected with it. The door, at rest when
+    first and last seen, stays."""
+    from kinograph.vision.config import VisionConfig
+    from kinograph.vision.pipeline import analyse, end_speeds
+
+    T = 100
+    traj = _door_and_arm_trajectories(T)
+    off = replace(VisionConfig(), entry_exit_speed=0.0)
+    parts, *_ = analyse(traj, off, np.arange(T) / 30.0)
+    assert len(parts) == 2
+    speeds = sorted(min(end_speeds(p.track)) for p in parts)
+    assert speeds[0] < 0.05 and speeds[1] > 0.5  # door at rest at its ends; the arm at 0.6 m/s
+    parts, _, _, rejected, _, _ = analyse(traj, VisionConfig(), np.arange(T) / 30.0)
+    assert len(parts) == 1 and parts[0].motion > 0.3  # the door (its centroid sweeps ≈ 0.35 m)
+    assert any("first and last seen" in r.reason for r in rejected)
+
+
+def test_a_video_cut_to_the_motion_keeps_its_part():
+    """A part seen from the first frame to the last is not judged by the entry/exit rule: the
+    video may start and end mid-motion."""
+    from kinograph.vision.config import VisionConfig
+    from kinograph.vision.pipeline import analyse, end_speeds
+
+    T = 100
+    traj = _door_and_arm_trajectories(T, door_moves_at_ends=True)
+    parts, *_ = analyse(traj, VisionConfig(), np.arange(T) / 30.0)
+    assert len(parts) == 1 and min(end_speeds(parts[0].track)) > 0.15  # the door, moving at both ends
