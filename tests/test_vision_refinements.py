@@ -302,3 +302,17 @@ def test_a_video_cut_to_the_motion_keeps_its_part():
     traj = _door_and_arm_trajectories(T, door_moves_at_ends=True)
     parts, *_ = analyse(traj, VisionConfig(), np.arange(T) / 30.0)
     assert len(parts) == 1 and min(end_speeds(parts[0].track)) > 0.15  # the door, moving at both ends
+
+
+def test_end_speeds_use_the_track_timestamps():
+    """The same motion recorded at 15 fps moves twice as far per frame: the speed is per second."""
+    from kinograph.vision.pipeline import end_speeds
+
+    x = np.r_[np.zeros(10), np.linspace(0.0, 0.5, 20), np.full(10, 0.5)]
+    P = np.c_[x, np.zeros(40), np.zeros(40)]
+    for fps in (15.0, 30.0):
+        tr = PoseTrack(P, np.tile([0.0, 0.0, 0.0, 1.0], (40, 1)), np.arange(40) / fps, np.ones(40, bool))
+        tr_moving = PoseTrack(P[10:30], tr.orientations[10:30], tr.timestamps[10:30], np.ones(20, bool))
+        assert end_speeds(tr) == (0.0, 0.0)
+        a, b = end_speeds(tr_moving)
+        assert abs(a - 0.5 / 19 * fps) < 1e-9 and abs(b - 0.5 / 19 * fps) < 1e-9

@@ -328,18 +328,19 @@ def moving_frames(m: ClusterMotion, window: int = 3, threshold: float = 0.01) ->
 
 def end_speeds(track: PoseTrack, k: int = 5, lever: float = 0.2, fps: float = 30.0) -> tuple[float, float]:
     """Mean speed (m/s; a rotation counts as the motion of a point ``lever`` m from its axis) over
-    the first and the last ``k`` frames a track is seen."""
+    the first and the last ``k`` frames a track is seen (time from its timestamps, else ``fps``)."""
     v = np.flatnonzero(track.valid)
     if len(v) < 2:
         return 0.0, 0.0
     k = min(k, len(v) - 1)
-    P, Q = track.positions, track.orientations
+    P, Q, ts = track.positions, track.orientations, track.timestamps
 
     def speed(i: int, j: int) -> float:
         d = float(np.linalg.norm(P[j] - P[i]))
         if Q is not None:
             d += lever * float(se3.quat_angle(Q[j:j + 1], Q[i:i + 1])[0])
-        return d * fps / max(1, j - i)
+        dt = float(ts[j] - ts[i]) if ts is not None else (j - i) / fps
+        return d / max(dt, 1e-6)
 
     return speed(v[0], v[k]), speed(v[-1 - k], v[-1])
 
