@@ -316,3 +316,31 @@ def test_end_speeds_use_the_track_timestamps():
         assert end_speeds(tr) == (0.0, 0.0)
         a, b = end_speeds(tr_moving)
         assert abs(a - 0.5 / 19 * fps) < 1e-9 and abs(b - 0.5 / 19 * fps) < 1e-9
+
+
+def test_contour_members_are_the_features_far_behind_their_image_neighbours():
+    """A door's features at ≈ 2 m, and two corners its edge forms against a wall 1.3 m behind it
+    that move with the door in the image: the two are flagged. An oblique panel whose depth runs
+    from 1.5 to 2.5 m across the image has none."""
+    from kinograph.vision.pipeline import contour_members
+    from kinograph.vision.tracking import Trajectories
+
+    rng = np.random.default_rng(0)
+    T, n = 20, 14
+    u = np.r_[rng.uniform(200, 300, 12), 305.0, 302.0]  # the last two on the door's edge
+    v = np.r_[rng.uniform(100, 300, 12), 150.0, 250.0]
+
+    def traj(z):
+        fr, tr, xyz, uv = [], [], [], []
+        for f in range(T):
+            for i in range(n):
+                fr.append(f), tr.append(i), uv.append((u[i] + 2 * f, v[i]))
+                xyz.append((0.0, 0.0, z[i] + rng.normal(0, 0.005)))
+        return Trajectories(np.array(fr, np.int32), np.array(tr, np.int32), np.array(xyz, np.float32),
+                            np.array(uv, np.float32), T, n)
+
+    door = np.r_[rng.uniform(1.9, 2.1, 12), 3.3, 3.3]
+    flagged = contour_members(traj(door), np.arange(n), 0.5)
+    assert flagged.tolist() == [False] * 12 + [True, True]
+    oblique = 1.5 + (u - 200) / 105.0  # 1.5 m at the left edge, 2.5 m at the right
+    assert not contour_members(traj(oblique), np.arange(n), 0.5).any()

@@ -63,6 +63,9 @@ class VisionConfig:
                         (the hand/arm) and rejected.
       min_attached_ratio, hand_radius (m), hand_rotation (rad): hand/arm rejection rules, see
                         docs/vision.md.
+      contour_gap:      (m) a part's trajectory that sits in the image among the part's other
+                        features but this far behind them (their median depth) is a background
+                        corner its edge drags along (vision.pipeline.contour_members; 0 = off).
       entry_exit_speed: (m/s; a rotation counts at 0.2 m from its axis) a part that appears after
                         the first frames and vanishes before the last ones, moving faster than
                         this over its first and its last 5 seen frames, is the arm (0 = off).
@@ -122,6 +125,7 @@ class VisionConfig:
     hand_radius: float = 0.15
     hand_rotation: float = 0.15
     entry_exit_speed: float = 0.15
+    contour_gap: float = 0.5
     ransac_iterations: int = 40
     max_pose_tracks: int = 150
     ransac_threshold: float = 0.01

@@ -326,6 +326,38 @@ def moving_frames(m: ClusterMotion, window: int = 3, threshold: float = 0.01) ->
     return out
 
 
+def contour_members(traj: Trajectories, members: np.ndarray, gap: float, k: int = 3) -> np.ndarray:
+    """(len(members),) bool: trajectories of a cluster that sit, in the image, among the cluster's
+    other features but ``gap`` metres or more behind them (the median depth of their ``k`` nearest
+    co-visible members) in most of the frames where they have such neighbours. KLT follows a
+    corner that a moving part's edge forms against the background: it moves with the part in the
+    image while its depth is the background's, and its lever arm bends the part's rotation."""
+    out = np.zeros(len(members), bool)
+    if len(members) <= k:
+        return out
+    col = np.full(traj.n_tracks, -1, np.int64)
+    col[members] = np.arange(len(members))
+    sel = col[traj.track] >= 0
+    fr, j = traj.frame[sel], col[traj.track[sel]]
+    uv, z = traj.uv[sel].astype(float), traj.xyz[sel, 2].astype(float)
+    behind = np.zeros(len(members))
+    judged = np.zeros(len(members))
+    starts = np.searchsorted(fr, np.arange(traj.n_frames + 1))
+    for f in range(traj.n_frames):
+        a, b = starts[f], starts[f + 1]
+        if b - a <= k:
+            continue
+        d = np.linalg.norm(uv[a:b, None] - uv[None, a:b], axis=-1)
+        np.fill_diagonal(d, np.inf)
+        nn = np.argsort(d, axis=1)[:, :k]
+        zn = np.median(z[a:b][nn], axis=1)
+        judged[j[a:b]] += 1
+        behind[j[a:b]] += z[a:b] - zn > gap
+    ok = judged >= 3
+    out[ok] = behind[ok] > 0.5 * judged[ok]
+    return out
+
+
 def end_speeds(track: PoseTrack, k: int = 5, lever: float = 0.2, fps: float = 30.0) -> tuple[float, float]:
     """Mean speed (m/s; a rotation counts as the motion of a point ``lever`` m from its axis) over
     the first and the last ``k`` frames a track is seen (time from its timestamps, else ``fps``)."""
@@ -394,6 +426,17 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
         labels, motions, _ = refine_clusters(traj, labels, motions, bg, cfg, rng, cfg.refine_rounds)
         clus = Clustering(labels, clus.keyframes, clus.sample)
         timings["refine"] = time.perf_counter() - t2
+    if cfg.contour_gap > 0:
+        for c in list(motions):
+            if c == bg:
+                continue
+            mem = np.flatnonzero(labels == c)
+            bad = contour_members(traj, mem, cfg.contour_gap)
+            if bad.any() and len(mem) - bad.sum() >= cfg.min_cluster_size:
+                labels[mem[bad]] = -1
+                motions[c], kept = estimate_motion_trimmed(traj, labels == c, cfg, rng)
+                labels[(labels == c) & ~kept] = -1
+        clus = Clustering(labels, clus.keyframes, clus.sample)
     base = motions[bg]
     rejected: list[Rejected] = []
     cands: list[Part] = []
