@@ -426,6 +426,8 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
         labels, motions, _ = refine_clusters(traj, labels, motions, bg, cfg, rng, cfg.refine_rounds)
         clus = Clustering(labels, clus.keyframes, clus.sample)
         timings["refine"] = time.perf_counter() - t2
+    # background corners dragged along by a part's edge: out of the part, which is posed again
+    # (labels is clus.labels: edited in place)
     if cfg.contour_gap > 0:
         for c in list(motions):
             if c == bg:
@@ -436,7 +438,6 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
                 labels[mem[bad]] = -1
                 motions[c], kept = estimate_motion_trimmed(traj, labels == c, cfg, rng)
                 labels[(labels == c) & ~kept] = -1
-        clus = Clustering(labels, clus.keyframes, clus.sample)
     base = motions[bg]
     rejected: list[Rejected] = []
     cands: list[Part] = []
