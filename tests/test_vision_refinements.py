@@ -16,6 +16,7 @@ from kinograph.types import PoseTrack
 from kinograph.vision.fragments import merge_fragments
 from kinograph.vision.geometry import lift
 from kinograph.vision.pipeline import Part
+from kinograph.vision.synthetic import rot_y
 from kinograph.io.demo import Camera
 
 T = 200
@@ -188,10 +189,6 @@ def test_free_body_split_keeps_the_door_and_drops_the_hand_mixed_into_it():
     hinge = np.array([-0.4, 0.0, 2.0])
     ang = np.r_[np.zeros(20), np.linspace(0.0, 1.0, 60), np.ones(20)]
 
-    def rot_y(a):
-        c, s = np.cos(a), np.sin(a)
-        return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-
     n_door, n_hand, n_world = 40, 12, 30
     door = hinge + rng.uniform([0.05, -0.4, -0.01], [0.6, 0.4, 0.01], (n_door, 3))
     born = rng.integers(18, 67, n_door)
@@ -251,10 +248,6 @@ def _door_and_arm_trajectories(T, door_moves_at_ends=False, seed=5):
         ang = np.linspace(0.0, 1.0, T)
     else:
         ang = np.r_[np.zeros(20), np.linspace(0.0, 1.0, T - 40), np.ones(20)]
-
-    def rot_y(a):
-        c, s = np.cos(a), np.sin(a)
-        return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
 
     door = hinge + rng.uniform([0.05, -0.4, -0.01], [0.6, 0.4, 0.01], (40, 3))
     arm = np.array([0.8, -0.5, 1.4]) + rng.uniform(-0.08, 0.08, (12, 3))
