@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from kinograph.errors import InputError, KinographError
-from kinograph.fusion import FusionConfig, fuse, group_mentions
+from kinograph.fusion import FusionConfig, caption_report, fuse, group_mentions
 from kinograph.kinematics import FitConfig, fit_pairs, select_structure
 from kinograph.language import DictionaryGrounder, Likelihood, Mention, ground_caption
 from kinograph.types import PoseTrack
@@ -195,3 +195,23 @@ def test_plural_noun_describes_each_named_part():
     # a plural with a single matching part stays a group of its own
     ms = ground_caption("The top drawer moves. The drawers slide.")
     assert {g.key for g in group_mentions(ms)} == {"top drawer", "drawers"}
+
+
+def test_caption_report_says_what_the_caption_did(arc_tracks, arc_sels):
+    def report(cap, grounder=None, tracks=arc_tracks, sels=arc_sels):
+        ms = ground_caption(cap, grounder) if grounder else ground_caption(cap)
+        return caption_report(fuse(tracks, ms, selections=sels))
+
+    flip = report("The door rotates.")
+    assert len(flip) == 1 and flip[0].startswith("'door' (rotate → revolute) → part1: the caption made it revolute "
+                                                 "(vision alone preferred prismatic by ")
+    assert report("The drawer slides out.") == ["'drawer' (slide → prismatic) → part1: agrees with vision (prismatic)"]
+    assert report("The cat sleeps.") == ["'cat' (sleep: no type) → part1: says nothing about the type; vision chose prismatic"]
+    assert report("A man stands next to the cabinet.") == []  # no mention at all
+    many = report("The drawer slides out, the lid spins and the door rotates.")
+    assert many[1:] == ["'lid' (spin → revolute) not placed: the caption names more parts than vision found",
+                        "'door' (rotate → revolute) not placed: the caption names more parts than vision found"]
+    tracks = {"background": _static(), "part1": _arc("part1", deg=90.0)}
+    kept = report("The door slides.", DictionaryGrounder(), tracks, fit_pairs(tracks, FitConfig()))
+    assert len(kept) == 1 and kept[0].startswith("'door' (slide → prismatic) → part1: kept revolute against the caption "
+                                                 "(vision prefers it by ")

@@ -122,9 +122,23 @@ def test_learn_vision_only_and_explicit_caption(door, tmp_path, cli):
     assert code == 0, err
     g = json.loads((tmp_path / "a" / "graph.json").read_text())
     assert all(j["evidence"] == "vision" for j in g["joints"])
-    code, _, err = cli(["learn", str(door.path), "--caption", "The door swings open.", "--language", "dictionary",
-                        "--out", str(tmp_path / "b")])
+    assert g["caption_report"] == []  # --language none: the caption is not read
+    code, out, err = cli(["learn", str(door.path), "--caption", "The door swings open.", "--language", "dictionary",
+                          "--out", str(tmp_path / "b")])
     assert code == 0, err
+    g = json.loads((tmp_path / "b" / "graph.json").read_text())
+    assert g["caption_report"] == ["'door' (swing → revolute) → part1: agrees with vision (revolute)"]
+    assert g["caption_report"][0] in out
+
+
+def test_learn_says_what_a_caption_naming_nothing_did(door, tmp_path, cli):
+    """A caption with no motion verb, or one the grounder cannot type, is reported in one line."""
+    code, out, err = cli(["learn", str(door.path), "--caption", "A man stands in the kitchen.", "--out", str(tmp_path / "a")])
+    assert code == 0, err
+    assert "no part named with a motion verb: vision alone decided every joint" in out
+    code, out, err = cli(["learn", str(door.path), "--caption", "The cat sleeps.", "--out", str(tmp_path / "b")])
+    assert code == 0, err
+    assert "'cat' (sleep: no type) → part1: says nothing about the type; vision chose revolute" in out
 
 
 @pytest.mark.parametrize(

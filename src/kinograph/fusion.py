@@ -324,3 +324,43 @@ def fuse(
     graph = KinematicGraph(graph.parts, joints, graph.frame)
     assignment = {g.key: part for part, g in ass.items()}
     return FusionResult(graph, assignment, details, float(total), tuple(groups), tried)
+
+
+def caption_report(result: FusionResult) -> list[str]:
+    """What the caption did to the graph, one short line per noun group (for ``learn``'s
+    summary and graph.json): agreed with vision, changed a joint's type, was outweighed by vision
+    (and by how many BIC units), said nothing about the type, or named more parts than vision
+    found. An empty list means there was no caption to report on."""
+    if not result.groups:
+        return []
+    placed = {d.group: d for (a, b), d in result.edges.items() if d.group is not None
+              and any({j.parent, j.child} == {a, b} for j in result.graph.joints)}
+    lines = []
+    for g in result.groups:
+        verbs = ", ".join(dict.fromkeys(m.verb for m in g.mentions))
+        name = f"'{g.key}'" if g.key else "(no noun)"
+        moving = {t: v for t, v in g.lingual.items() if t in MOVING}
+        pref = max(moving, key=moving.get) if g.informative and moving else None
+        said = f"{verbs} → {pref}" if pref else f"{verbs}: no type"
+        part = result.assignment.get(g.key)
+        if part is None:
+            lines.append(f"{name} ({said}) not placed: the caption names more parts than vision found")
+            continue
+        d = placed.get(g.key)
+        if d is None:
+            lines.append(f"{name} ({said}) → {part}: its joint took the other part's caption")
+            continue
+        where = f"{name} ({said}) → {d.child if d.child == part else d.parent}"
+        vb = d.vision_bic
+        if pref is None:
+            lines.append(f"{where}: says nothing about the type; vision chose {d.type}")
+        elif d.evidence == "language":
+            lines.append(f"{where}: the caption made it {d.type} (vision alone preferred {d.vision_type} "
+                         f"by {vb[d.type] - vb[d.vision_type]:.0f} BIC)")
+        elif d.type == pref:
+            lines.append(f"{where}: agrees with vision ({d.type})")
+        elif d.type == "rigid":
+            lines.append(f"{where}: vision chose rigid (verbs do not decide rigid vs. moving)")
+        else:
+            lines.append(f"{where}: kept {d.type} against the caption (vision prefers it by {vb[pref] - vb[d.type]:.0f} BIC)")
+    return lines

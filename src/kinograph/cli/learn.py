@@ -76,6 +76,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
     from kinograph.export import write_graph_json, write_urdf
     from kinograph.export.overlay import overlay_png
     from kinograph.export.replay import replay_error
+    from kinograph.fusion import caption_report
     from kinograph.io.atomic import output_dir, write_bytes
     from kinograph.io.demo import Demo
     from kinograph.pipeline import learn
@@ -89,6 +90,10 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
         result = learn(demo, text, opts, progress=lambda done, total: prog.update(task, completed=done, total=total))
     elapsed = time.perf_counter() - t0
     graph = result.graph
+    captioned = bool(text) and language != "none"
+    report = caption_report(result.fusion) if captioned else []
+    if captioned and not report:
+        report = ["no part named with a motion verb: vision alone decided every joint"]
     with output_dir(out, force=force) as tmp:
         extra = {
             "demo": str(demo_path),
@@ -99,6 +104,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
             "up": None if result.up is None else list(result.up),
             "assignment": dict(result.fusion.assignment),
             "mentions": [m.to_dict() for m in result.mentions],
+            "caption_report": report,
             "seconds": elapsed,
         }
         write_urdf(tmp / "model.urdf", graph, name=demo_path.resolve().name)
@@ -118,6 +124,8 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
         console.print("vertical (up, camera0): " + (_vec(result.up) if result.up is not None else "none (axes free)"))
         if text:
             console.print(f"caption ({language}): {text}")
+            for line in report:
+                console.print(f"  {line}", markup=False)
         console.print(f"URDF replay error: median {1000 * med:.1f} mm, max {1000 * mx:.1f} mm")
         console.print(f"wrote {out}/graph.json, {out}/model.urdf, {out}/overlay.png")
     return demo, result
