@@ -203,15 +203,27 @@ def test_caption_report_says_what_the_caption_did(arc_tracks, arc_sels):
         return caption_report(fuse(tracks, ms, selections=sels))
 
     flip = report("The door rotates.")
-    assert len(flip) == 1 and flip[0].startswith("'door' (rotate → revolute) → part1: the caption made it revolute "
+    assert len(flip) == 1 and flip[0].startswith("'door' (rotate → revolute) → part1 (joint to background): the caption made it revolute "
                                                  "(vision alone preferred prismatic by ")
-    assert report("The drawer slides out.") == ["'drawer' (slide → prismatic) → part1: agrees with vision (prismatic)"]
-    assert report("The cat sleeps.") == ["'cat' (sleep: no type) → part1: says nothing about the type; vision chose prismatic"]
+    assert report("The drawer slides out.") == ["'drawer' (slide → prismatic) → part1 (joint to background): agrees with vision (prismatic)"]
+    assert report("The cat sleeps.") == ["'cat' (sleep: no type) → part1 (joint to background): says nothing about the type; vision chose prismatic"]
     assert report("A man stands next to the cabinet.") == []  # no mention at all
     many = report("The drawer slides out, the lid spins and the door rotates.")
+    assert many[0] == "'drawer' (slide → prismatic) → part1 (joint to background): agrees with vision (prismatic)"
     assert many[1:] == ["'lid' (spin → revolute) not placed: the caption names more parts than vision found",
                         "'door' (rotate → revolute) not placed: the caption names more parts than vision found"]
     tracks = {"background": _static(), "part1": _arc("part1", deg=90.0)}
     kept = report("The door slides.", DictionaryGrounder(), tracks, fit_pairs(tracks, FitConfig()))
-    assert len(kept) == 1 and kept[0].startswith("'door' (slide → prismatic) → part1: kept revolute against the caption "
+    assert len(kept) == 1 and kept[0].startswith("'door' (slide → prismatic) → part1 (joint to background): kept revolute against the caption "
                                                  "(vision prefers it by ")
+
+
+def test_caption_report_covers_every_joint_of_a_named_part():
+    """A named part with a parent and a child: each of its tree joints that took its caption is reported."""
+    tracks = {"background": _static(), "partA": _line("partA", there_and_back=True, seed=10, direction=(0.0, 1.0, 0.0)),
+              "partB": _arc("partB", r=1.0, seed=0)}
+    res = fuse(tracks, ground_caption("The drawer is pulled out and the door swings."))
+    rep = caption_report(res)
+    assert len(rep) == 2
+    assert any(r.startswith("'drawer' (") and "→ partA (joint to background)" in r for r in rep)
+    assert any(r.startswith("'door' (") and "→ partB (joint to background)" in r for r in rep)

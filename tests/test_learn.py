@@ -127,7 +127,7 @@ def test_learn_vision_only_and_explicit_caption(door, tmp_path, cli):
                           "--out", str(tmp_path / "b")])
     assert code == 0, err
     g = json.loads((tmp_path / "b" / "graph.json").read_text())
-    assert g["caption_report"] == ["'door' (swing → revolute) → part1: agrees with vision (revolute)"]
+    assert g["caption_report"] == ["'door' (swing → revolute) → part1 (joint to world): agrees with vision (revolute)"]
     assert g["caption_report"][0] in out
 
 
@@ -138,7 +138,7 @@ def test_learn_says_what_a_caption_naming_nothing_did(door, tmp_path, cli):
     assert "no part named with a motion verb: vision alone decided every joint" in out
     code, out, err = cli(["learn", str(door.path), "--caption", "The cat sleeps.", "--out", str(tmp_path / "b")])
     assert code == 0, err
-    assert "'cat' (sleep: no type) → part1: says nothing about the type; vision chose revolute" in out
+    assert "'cat' (sleep: no type) → part1 (joint to world): says nothing about the type; vision chose revolute" in out
 
 
 @pytest.mark.parametrize(

@@ -327,40 +327,39 @@ def fuse(
 
 
 def caption_report(result: FusionResult) -> list[str]:
-    """What the caption did to the graph, one short line per noun group (for ``learn``'s
-    summary and graph.json): agreed with vision, changed a joint's type, was outweighed by vision
-    (and by how many BIC units), said nothing about the type, or named more parts than vision
-    found. An empty list means there was no caption to report on."""
-    if not result.groups:
-        return []
-    placed = {d.group: d for (a, b), d in result.edges.items() if d.group is not None
-              and any({j.parent, j.child} == {a, b} for j in result.graph.joints)}
+    """What the caption did to the graph, one short line per noun group and tree joint it scored
+    (for ``learn``'s summary and graph.json): agreed with vision, changed the joint's type, was
+    outweighed by vision (and by how many BIC units), said nothing about the type, or named more
+    parts than vision found. An empty list means there were no mentions to report on."""
+    tree = {frozenset((j.parent, j.child)) for j in result.graph.joints}
     lines = []
     for g in result.groups:
         verbs = ", ".join(dict.fromkeys(m.verb for m in g.mentions))
         name = f"'{g.key}'" if g.key else "(no noun)"
         moving = {t: v for t, v in g.lingual.items() if t in MOVING}
         pref = max(moving, key=moving.get) if g.informative and moving else None
-        said = f"{verbs} → {pref}" if pref else f"{verbs}: no type"
+        said = f"{name} ({verbs} → {pref})" if pref else f"{name} ({verbs}: no type)"
         part = result.assignment.get(g.key)
         if part is None:
-            lines.append(f"{name} ({said}) not placed: the caption names more parts than vision found")
+            lines.append(f"{said} not placed: the caption names more parts than vision found")
             continue
-        d = placed.get(g.key)
-        if d is None:
-            lines.append(f"{name} ({said}) → {part}: its joint took the other part's caption")
-            continue
-        where = f"{name} ({said}) → {d.child if d.child == part else d.parent}"
-        vb = d.vision_bic
-        if pref is None:
-            lines.append(f"{where}: says nothing about the type; vision chose {d.type}")
-        elif d.evidence == "language":
-            lines.append(f"{where}: the caption made it {d.type} (vision alone preferred {d.vision_type} "
-                         f"by {vb[d.type] - vb[d.vision_type]:.0f} BIC)")
-        elif d.type == pref:
-            lines.append(f"{where}: agrees with vision ({d.type})")
-        elif d.type == "rigid":
-            lines.append(f"{where}: vision chose rigid (verbs do not decide rigid vs. moving)")
-        else:
-            lines.append(f"{where}: kept {d.type} against the caption (vision prefers it by {vb[pref] - vb[d.type]:.0f} BIC)")
+        used = [d for (a, b), d in result.edges.items() if d.group == g.key and frozenset((a, b)) in tree]
+        if not used:
+            lines.append(f"{said} → {part}: its joints took the neighbouring part's caption")
+        for d in used:
+            other = d.parent if d.child == part else d.child
+            where = f"{said} → {part} (joint to {other})"
+            vb = d.vision_bic
+            if pref is None:
+                lines.append(f"{where}: says nothing about the type; vision chose {d.type}")
+            elif d.evidence == "language":
+                lines.append(f"{where}: the caption made it {d.type} (vision alone preferred {d.vision_type} "
+                             f"by {vb[d.type] - vb[d.vision_type]:.0f} BIC)")
+            elif d.type == pref:
+                lines.append(f"{where}: agrees with vision ({d.type})")
+            elif d.type == "rigid":
+                lines.append(f"{where}: vision chose rigid (verbs do not decide rigid vs. moving)")
+            else:
+                lines.append(f"{where}: kept {d.type} against the caption (vision prefers it by "
+                             f"{vb[pref] - vb[d.type]:.0f} BIC)")
     return lines
