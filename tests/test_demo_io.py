@@ -181,3 +181,42 @@ def test_captions_with_a_byte_order_mark(tmp_path):
     _write(tmp_path)
     (tmp_path / "captions.txt").write_bytes("\ufeffThe door swings open.\r\nShe opens it.\r\n".encode())
     assert Demo.open(tmp_path).captions == ["The door swings open.", "She opens it."]
+
+
+def test_jpeg_colour_frames(tmp_path):
+    """A recorder's JPEG colour frames are read like PNG ones (depth stays 16-bit PNG)."""
+    import cv2
+
+    frames = _write(tmp_path, mask=False)
+    yy, xx = np.mgrid[0:48, 0:64]
+    smooth = []
+    for i in range(3):
+        p = tmp_path / "rgb" / f"{i:06d}.png"
+        p.unlink()
+        rgb = np.stack([xx * 4, yy * 5, (xx + yy + 40 * i) % 256], -1).astype(np.uint8)
+        smooth.append(rgb)
+        ext = ".jpg" if i != 1 else ".JPEG"
+        cv2.imwrite(str(p.with_suffix(ext)), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 95])
+    demo = Demo.open(tmp_path)
+    assert demo.n_frames == 3
+    for f, rgb, (_, depth, _) in zip(demo.frames(), smooth, frames):
+        assert f.rgb.shape == rgb.shape and np.abs(f.rgb.astype(int) - rgb).mean() < 3  # lossy, but the same image
+        assert np.allclose(f.depth, np.nan_to_num(np.rint(depth * 1000) / 1000), atol=1e-6)
+    # one colour file per frame; JPEG depth is refused with the reason
+    cv2.imwrite(str(tmp_path / "rgb" / "000000.png"), np.zeros((48, 64, 3), np.uint8))
+    with pytest.raises(InputError, match=r"two colour images for frame 000000 \(000000.jpg, 000000.png\)"):
+        Demo.open(tmp_path)
+    (tmp_path / "rgb" / "000000.png").unlink()
+    for i in range(3):
+        d = tmp_path / "depth" / f"{i:06d}.png"
+        d.rename(d.with_suffix(".jpg"))
+    with pytest.raises(InputError, match="depth must be 16-bit PNG"):
+        Demo.open(tmp_path)
+
+
+def test_unreadable_jpeg(tmp_path):
+    _write(tmp_path, mask=False)
+    (tmp_path / "rgb" / "000001.png").unlink()
+    (tmp_path / "rgb" / "000001.jpg").write_bytes(b"not a jpeg")
+    with pytest.raises(InputError, match=r"rgb/000001.jpg: unreadable JPEG"):
+        Demo.open(tmp_path).read_frame(1)

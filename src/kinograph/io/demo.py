@@ -36,6 +36,7 @@ WORLD = "world"
 """Name of the static scene (the implicit root part; identity pose in every frame)."""
 
 _FRAME_RE = re.compile(r"^(\d{6})\.png$")
+_RGB_RE = re.compile(r"^(\d{6})\.(png|jpg|jpeg)$", re.IGNORECASE)  # colour may be JPEG (recorders' default)
 _CAMERA_KEYS = ("fx", "fy", "cx", "cy", "width", "height", "depth_scale", "fps")
 
 
@@ -363,10 +364,22 @@ def _read_json(path: Path) -> Any:
         raise InputError(f"{path}: cannot read ({e})") from None
 
 
-def _frame_names(d: Path) -> list[str]:
+def _frame_names(d: Path, pattern: re.Pattern = _FRAME_RE) -> list[str]:
     if not d.is_dir():
         return []
-    return sorted(f for f in os.listdir(d) if _FRAME_RE.match(f))
+    return sorted(f for f in os.listdir(d) if pattern.match(f))
+
+
+def _rgb_names(d: Path) -> list[str]:
+    """rgb/ frame files (PNG or JPEG), sorted by frame number; one file per number."""
+    names = _frame_names(d, _RGB_RE)
+    seen: dict[str, str] = {}
+    for f in names:
+        stem = f[:6]
+        if stem in seen:
+            raise InputError(f"{d}: two colour images for frame {stem} ({seen[stem]}, {f})")
+        seen[stem] = f
+    return [seen[k] for k in sorted(seen)]
 
 
 class Demo:
@@ -378,10 +391,11 @@ class Demo:
     """
 
     def __init__(self, path: Path, camera: Camera, names: list[str], captions: list[str],
-                 has_mask: bool, gt_raw: Any | None):
+                 has_mask: bool, gt_raw: Any | None, rgb_files: list[str] | None = None):
         self.path = path
         self.camera = camera
         self._names = names
+        self._rgb_files = list(rgb_files or names)  # the colour files (PNG or JPEG) behind the frame names
         self.captions = captions
         self.has_mask = has_mask
         self._gt_raw = gt_raw
@@ -396,10 +410,13 @@ class Demo:
         if not cam_path.is_file():
             raise InputError(f"{cam_path}: missing (a demo needs camera.json, rgb/ and depth/)")
         camera = Camera.from_dict(_read_json(cam_path), str(cam_path))
-        rgb = _frame_names(p / "rgb")
+        rgb_files = _rgb_names(p / "rgb")
+        rgb = [f[:6] + ".png" for f in rgb_files]  # frame names: depth/ and mask/ are PNG
         depth = _frame_names(p / "depth")
         if not rgb:
-            raise InputError(f"{p / 'rgb'}: no frames (expected rgb/000000.png ...)")
+            raise InputError(f"{p / 'rgb'}: no frames (expected rgb/000000.png or .jpg ...)")
+        if not depth and _frame_names(p / "depth", _RGB_RE):
+            raise InputError(f"{p / 'depth'}: depth must be 16-bit PNG (found JPEG files)")
         if len(rgb) != len(depth):
             raise InputError(f"{p}: {len(rgb)} rgb frames but {len(depth)} depth frames")
         if rgb != depth:
@@ -407,8 +424,8 @@ class Demo:
             raise InputError(f"{p}: rgb/ and depth/ frame names differ (e.g. {miss})")
         expect = [f"{i:06d}.png" for i in range(len(rgb))]
         if rgb != expect:
-            bad = next(a for a, b in zip(rgb, expect) if a != b)
-            raise InputError(f"{p / 'rgb'}: frames must be numbered 000000.png upwards without gaps (found {bad})")
+            bad = next(a for a, b in zip(rgb_files, expect) if a[:6] != b[:6])
+            raise InputError(f"{p / 'rgb'}: frames must be numbered 000000 upwards without gaps (found {bad})")
         mask = _frame_names(p / "mask")
         has_mask = (p / "mask").is_dir()
         if has_mask and mask != rgb:
@@ -423,8 +440,7 @@ class Demo:
             captions = [ln.strip() for ln in text.splitlines() if ln.strip()]
         gt_path = p / "groundtruth.json"
         gt_raw = _read_json(gt_path) if gt_path.exists() else None
-        demo = cls(p, camera, rgb, captions, has_mask, gt_raw)
-        return demo
+        return cls(p, camera, rgb, captions, has_mask, gt_raw, rgb_files)
 
     @property
     def n_frames(self) -> int:
@@ -459,10 +475,10 @@ class Demo:
             raise IndexError(f"frame {i} out of range 0..{self.n_frames - 1}")
         name = self._names[i]
         cam = self.camera
-        rp = self.path / "rgb" / name
+        rp = self.path / "rgb" / self._rgb_files[i]
         bgr = cv2.imread(str(rp), cv2.IMREAD_COLOR)
         if bgr is None:
-            raise InputError(f"{rp}: unreadable PNG")
+            raise InputError(f"{rp}: unreadable {'PNG' if rp.suffix.lower() == '.png' else 'JPEG'}")
         rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
         dp = self.path / "depth" / name
         raw = cv2.imread(str(dp), cv2.IMREAD_UNCHANGED)
