@@ -51,3 +51,30 @@ def test_graph_json(tmp_path):
     assert {j["type"] for j in d["joints"]} <= {"rigid", "prismatic", "revolute"}
     for j in d["joints"]:
         assert set(j["bic"]) == {"rigid", "prismatic", "revolute"} and j["evidence"] == "vision"
+
+
+def test_replay_parts_seen_at_different_times(tmp_path):
+    """A door seen only in the first half and a drawer only in the second (both on the static
+    scene): no frame has every joint value, yet each part replays on its own frames."""
+    from kinograph.kinematics import se3
+    from kinograph.types import PoseTrack
+
+    n = 120
+    s = np.linspace(0, 1, n)
+    first, second = s < 0.5, s >= 0.5
+    theta = np.radians(60) * np.clip(2 * s, 0, 1)
+    rz = se3.axis_angle_quat(np.tile([0.0, 1.0, 0.0], (n, 1)), theta)
+    door_p = np.array([0.3, 0.0, 1.5]) + se3.rotate(rz, np.tile([0.4, 0.0, 0.0], (n, 1)))
+    drawer_p = np.array([-0.2, 0.3, 1.4]) + np.outer(0.3 * np.clip(2 * s - 1, 0, 1), [0.0, 0.0, -1.0])
+    ident = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+    tracks = {
+        "background": PoseTrack(np.zeros((n, 3)), ident.copy(), name="background"),
+        "door": PoseTrack(door_p, rz, valid=first, name="door"),
+        "drawer": PoseTrack(drawer_p, ident.copy(), valid=second, name="drawer"),
+    }
+    graph = select_structure(tracks, FitConfig(sigma_pos=0.002, sigma_rot=0.01))
+    assert {(j.parent, j.child): j.type for j in graph.joints} == {("background", "door"): "revolute",
+                                                                   ("background", "drawer"): "prismatic"}
+    write_urdf(tmp_path / "m.urdf", graph)
+    med, mx, rot = replay_error(tmp_path / "m.urdf", graph, tracks)
+    assert np.isfinite(med) and mx < 1e-3 and rot < 1e-3, (med, mx, rot)

@@ -15,9 +15,10 @@ from kinograph.types import KinematicGraph, PoseTrack
 def replay_error(urdf_path: str | Path, graph: KinematicGraph, tracks: dict[str, PoseTrack]):
     """Median / max position error (m) and median orientation error (rad) over all parts and frames.
 
-    Per part, from its first frame f0 where it is seen and every joint value is known: the observed
-    pose P(t) is compared with the URDF's forward kinematics, L(t)·L(f0)⁻¹·P(f0), at the graph's
-    joint values q(t). Frames where the part is unseen or a q is unknown are skipped.
+    Per part, from its first frame f0 where it is seen and the joint values between it and the root
+    are known: the observed pose P(t) is compared with the URDF's forward kinematics,
+    L(t)·L(f0)⁻¹·P(f0), at the graph's joint values q(t). Frames where the part is unseen or one of
+    its chain's q is unknown are skipped; parts seen at different times each keep their frames.
     """
     import mujoco
 
@@ -30,24 +31,36 @@ def replay_error(urdf_path: str | Path, graph: KinematicGraph, tracks: dict[str,
             jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, _name(j.parent) + "__" + _name(j.child))
             joints.append((j, model.jnt_qposadr[jid]))
     bodies = {p: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, _name(p)) for p in tracks}
-    known = np.ones(n, dtype=bool)
-    for j, _ in joints:
-        known &= np.isfinite(j.q)
+    # a part's pose depends only on the joints between it and the root: it is known in the frames
+    # where those are (parts seen at different times each keep their own frames)
+    parent = {j.child: j for j in graph.joints}
+    chain_known = {}
+    for p in tracks:
+        ok = np.ones(n, dtype=bool)
+        node, seen = p, set()
+        while node in parent and node not in seen:
+            seen.add(node)
+            j = parent[node]
+            if j.type != "rigid":
+                ok &= np.isfinite(j.q)
+            node = j.parent
+        chain_known[p] = ok
     link_p = {p: np.full((n, 3), np.nan) for p in tracks}
     link_q = {p: np.full((n, 4), np.nan) for p in tracks}
-    for t in np.flatnonzero(known):
+    for t in np.flatnonzero(np.logical_or.reduce([chain_known[p] for p in tracks])):
         data.qpos[:] = 0
         for j, adr in joints:
-            data.qpos[adr] = j.q[t]
+            data.qpos[adr] = j.q[t] if np.isfinite(j.q[t]) else 0.0
         mujoco.mj_kinematics(model, data)
         for p, bid in bodies.items():
-            link_p[p][t] = data.xpos[bid]
-            link_q[p][t] = np.roll(data.xquat[bid], -1)  # MuJoCo (w, x, y, z) → (x, y, z, w)
+            if chain_known[p][t]:
+                link_p[p][t] = data.xpos[bid]
+                link_q[p][t] = np.roll(data.xquat[bid], -1)  # MuJoCo (w, x, y, z) → (x, y, z, w)
     pos_err, rot_err = [], []
     for part, tr in tracks.items():
         if tr.orientations is None:
             continue
-        ok = np.flatnonzero(known & tr.valid)
+        ok = np.flatnonzero(chain_known[part] & tr.valid)
         if len(ok) == 0:
             continue
         f0 = ok[0]
