@@ -288,3 +288,25 @@ def test_knobs_change_output(tmp_path):
     assert not f.tag_mask.any()
     assert (f.depth > 0).mean() > 0.99  # no holes
     assert json.loads((tmp_path / "clean" / "groundtruth.json").read_text())["knobs"]["clutter"] == 0
+
+
+def test_camera_motion_knob(tmp_path, drawer_hd):
+    """``camera_motion``: the camera sways (here 8° of pan), frame 0 and the ground truth (in the
+    first image's camera frame) are unchanged, the images move, and the tag mask follows the
+    moving camera (it covers the tags detected in a swayed frame)."""
+    moved = tmp_path / "moved"
+    simulate("drawer", moved, seed=5, frames=6, width=640, height=480, clutter=2, camera_motion=8.0)
+    a, b = drawer_hd, Demo.open(moved)
+    assert np.array_equal(a.read_frame(0).rgb, b.read_frame(0).rgb)
+    for name, tr in a.groundtruth.parts.items():
+        np.testing.assert_allclose(b.groundtruth.parts[name].positions, tr.positions, atol=1e-9)
+        np.testing.assert_allclose(b.groundtruth.parts[name].orientations, tr.orientations, atol=1e-9)
+    f_static, f = a.read_frame(1), b.read_frame(1)  # sin(2π · 0.2): 7.6° of pan
+    assert np.abs(f.rgb.astype(int) - f_static.rgb).mean() > 10
+    found = _detect(f.rgb)
+    assert found, "a tag is visible in the swayed frame"
+    for corners in found.values():
+        cu, cv_ = corners.mean(0)
+        assert f.tag_mask[int(round(cv_)), int(round(cu))]
+    with pytest.raises(InputError, match="camera_motion"):
+        simulate("drawer", tmp_path / "bad", frames=2, width=32, height=24, camera_motion=-1.0)

@@ -13,7 +13,7 @@ import numpy as np
 from kinograph.kinematics import se3
 from kinograph.sim.motion import Timeline, min_jerk
 from kinograph.sim.noise import DepthNoise, NoiseBank, kinect_depth, rgb_noise
-from kinograph.sim.scene import HAND_L_FOREARM, HAND_L_UPPER, HAND_WRIST, Knobs, ObjectModel, Stage
+from kinograph.sim.scene import CV_FROM_MJCAM, HAND_L_FOREARM, HAND_L_UPPER, HAND_WRIST, Knobs, ObjectModel, Stage, _quat_from_R
 
 
 @dataclass
@@ -72,7 +72,34 @@ class Simulation:
         self._tag_body = {t.body: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, t.body) for t in stage.tags}
         self._shoulder_base: np.ndarray | None = None
         self._first_grip: np.ndarray | None = None
-        self.T = stage.T_cv_world
+        self.T = stage.T_cv_world       # world -> camera of the first image (the ground truth's frame)
+        self.T_now = self.T.copy()      # world -> camera of the frame being rendered
+        R0 = self.T[:3, :3]
+        self._eye0 = -R0.T @ self.T[:3, 3]
+        self._Rcam0 = R0.T @ CV_FROM_MJCAM  # MuJoCo camera axes (x right, y up, z back) in world
+
+    # ---------------------------------------------------------------- camera
+    def _move_camera(self, t: float) -> None:
+        """Hand-held sway (``knobs.camera_motion`` degrees of pan): pan about the vertical through
+        the eye, tilt about the camera's right axis, a sideways shift; zero at t = 0, so the first
+        image's camera frame is unchanged and remains the ground truth's frame."""
+        a = self.knobs.camera_motion
+        if a <= 0:
+            return
+        w = 2.0 * math.pi * t / max(self.timeline.duration, 1e-9)
+        pan, tilt, shift = math.radians(a) * math.sin(w), 0.5 * math.radians(a) * math.sin(2 * w), 0.01 * a * math.sin(w)
+        right = self._Rcam0[:, 0]
+        Rd = se3.quat_to_matrix(se3.axis_angle_quat(np.array([0.0, 0.0, 1.0]), pan)) @ \
+            se3.quat_to_matrix(se3.axis_angle_quat(right, tilt))
+        Rcam = Rd @ self._Rcam0
+        eye = self._eye0 + shift * right
+        cid = self.stage.cam_id
+        self.m.cam_pos[cid] = eye
+        self.m.cam_quat[cid] = _quat_from_R(Rcam)
+        R = CV_FROM_MJCAM @ Rcam.T
+        self.T_now = np.eye(4)
+        self.T_now[:3, :3] = R
+        self.T_now[:3, 3] = -R @ eye
 
     # ---------------------------------------------------------------- kinematics
     def _set_joints(self, t: float) -> dict[str, float]:
@@ -197,7 +224,7 @@ class Simulation:
         st = self.stage
         H, W = depth.shape
         mask = np.zeros((H, W), bool)
-        R, tr = self.T[:3, :3], self.T[:3, 3]
+        R, tr = self.T_now[:3, :3], self.T_now[:3, 3]
         for t in st.tags:
             bid = self._tag_body[t.body]
             Rb = self.d.xmat[bid].reshape(3, 3)
@@ -237,6 +264,7 @@ class Simulation:
             self._init_hand()
         for i, t in enumerate(self.times):
             vals = self._set_joints(float(t))
+            self._move_camera(float(t))
             mj.mj_kinematics(m, d)
             if self.stage.hand_bodies:
                 self._place_hand(self._grip(float(t)))

@@ -40,6 +40,8 @@ class Knobs:
     azimuth: float | None = None  # camera azimuth, degrees from the object's front (None = random by seed)
     elevation: float | None = None  # camera elevation, degrees (None = random by seed)
     distance: float = 0.0         # camera distance to the object centre, metres; 0 = auto framing
+    camera_motion: float = 0.0    # hand-held sway: peak pan in degrees (tilt half of it, 1 cm of
+                                  # sideways shift per degree); 0 = a static camera (the default)
 
     @classmethod
     def from_kwargs(cls, kw: dict) -> "Knobs":
@@ -48,8 +50,10 @@ class Knobs:
         if bad:
             raise InputError(f"unknown knob(s) {', '.join(bad)}; known: {', '.join(names)}")
         k = cls(**kw)
-        if k.depth_noise < 0 or k.rgb_noise < 0 or k.clutter < 0 or k.tag_size < 0 or k.light <= 0 or k.distance < 0:
-            raise InputError("knobs depth_noise, rgb_noise, clutter, tag_size, distance must be >= 0 and light > 0")
+        if (k.depth_noise < 0 or k.rgb_noise < 0 or k.clutter < 0 or k.tag_size < 0 or k.light <= 0 or k.distance < 0
+                or k.camera_motion < 0):
+            raise InputError("knobs depth_noise, rgb_noise, clutter, tag_size, distance, camera_motion must be >= 0 "
+                             "and light > 0")
         return k
 
 
