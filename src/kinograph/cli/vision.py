@@ -159,3 +159,23 @@ def bench_vision(
     run_bench(frames=frames, long=long, width=width, height=height,
               objects=[o for o in objects.split(",") if o], seeds=seeds, sv_frames=sv_frames,
               detectors=detectors, workdir=workdir)
+
+
+@bench_app.command("sway")
+def bench_sway(
+    objects: str = typer.Option("door,microwave", "--objects", help="Comma-separated built-in objects."),
+    seeds: str = typer.Option("0,1", "--seeds", help="Comma-separated dataset seeds."),
+    sway: str = typer.Option("0,1,3,5", "--sway", help="Comma-separated camera sway amplitudes (degrees; 0 = static)."),
+    workers: int = typer.Option(2, "--workers", min=1, help="Parallel processes."),
+    workdir: Optional[Path] = typer.Option(None, "--workdir", help="Keep the rendered demos here (default: a temporary directory)."),
+) -> None:
+    """A moving camera: joints found (type right, axis within 5°) and N_v over demos rendered with
+    the simulator's camera_motion knob, with and without the edge-slide rule (docs/vision.md)."""
+    from kinograph.vision.bench import run_sway_bench
+
+    try:
+        seed_list = [int(x) for x in seeds.split(",") if x.strip()]
+        sways = [float(x) for x in sway.split(",") if x.strip()]
+    except ValueError as e:
+        raise typer.BadParameter(f"--seeds / --sway must be comma-separated numbers ({e})") from None
+    run_sway_bench([o for o in objects.split(",") if o], seed_list, sways, workers=workers, workdir=workdir)

@@ -166,3 +166,71 @@ def run_bench(frames: int = 300, long: int = 3000, width: int = 640, height: int
     finally:
         if tmpctx is not None:
             tmpctx.cleanup()
+
+
+def _sway_one(args) -> dict:
+    """Render (or reuse) one swayed demo and learn it with and without the edge-slide rule."""
+    from dataclasses import replace
+
+    from kinograph.eval.compare import compare
+    from kinograph.io.demo import Demo
+    from kinograph.pipeline import LearnOptions, learn
+    from kinograph.sim import simulate
+
+    obj, seed, sway, root = args
+    path = Path(root) / f"sway-{obj}-{seed}-{sway:g}"
+    if not (path / "camera.json").exists():
+        simulate(obj, path, seed=seed, width=640, height=480, force=True, **({"camera_motion": sway} if sway else {}))
+    demo = Demo.open(path)
+    out = {"object": obj, "seed": seed, "sway": sway}
+    for key, vis in (("rule", VisionConfig()), ("off", VisionConfig(slide_isotropy=0.0))):
+        opts = LearnOptions()
+        opts = replace(opts, vision=vis)
+        r = learn(demo, demo.captions[0] if demo.captions else None, opts)
+        cmp = compare(r.graph, r.perception, demo.groundtruth)
+        right = sum(1 for c in cmp if c.learned_type == c.truth_type and c.axis_error_deg is not None and c.axis_error_deg <= 5.0)
+        out[key] = {"n_v": r.perception.n_parts, "joints_right": right, "joints": len(cmp),
+                    "n_star": demo.groundtruth.n_parts}
+    return out
+
+
+def run_sway_bench(objects: list[str], seeds: list[int], sways: list[float], workers: int = 2,
+                   workdir: Path | None = None) -> list[dict]:
+    """``kinograph bench sway``: the vision stage under a moving camera (the simulator's
+    ``camera_motion`` knob), with and without the rule that drops static points sliding along an
+    image edge. A joint counts as right when its type matches and its axis is within 5°."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from rich.console import Console
+    from rich.table import Table
+
+    con = Console()
+    tmpctx = tempfile.TemporaryDirectory(prefix="kinograph-bench-sway-") if workdir is None else None
+    root = Path(tmpctx.name) if tmpctx else Path(workdir)
+    root.mkdir(parents=True, exist_ok=True)
+    jobs = [(o, s, w, str(root)) for o in objects for s in seeds for w in sways]
+    t0 = time.perf_counter()
+    try:
+        if workers > 1:
+            with ProcessPoolExecutor(workers) as ex:
+                rows = list(ex.map(_sway_one, jobs))
+        else:
+            rows = [_sway_one(j) for j in jobs]
+    finally:
+        if tmpctx is not None:
+            tmpctx.cleanup()
+    t = Table(title=f"moving camera: {', '.join(objects)}, seeds {','.join(map(str, seeds))}, 640×480 "
+                    f"({time.perf_counter() - t0:.0f} s, {workers} workers)")
+    for c in ("sway °", "demos", "joints right, rule", "joints right, rule off", "N_v = N*, rule", "N_v = N*, off",
+              "N_v per demo, rule", "N_v per demo, off"):
+        t.add_column(c, justify="right")
+    for w in sways:
+        rs = [r for r in rows if r["sway"] == w]
+        tot = sum(r["rule"]["joints"] for r in rs)
+        t.add_row(f"{w:g}", str(len(rs)),
+                  f"{sum(r['rule']['joints_right'] for r in rs)}/{tot}", f"{sum(r['off']['joints_right'] for r in rs)}/{tot}",
+                  f"{sum(r['rule']['n_v'] == r['rule']['n_star'] for r in rs)}/{len(rs)}",
+                  f"{sum(r['off']['n_v'] == r['off']['n_star'] for r in rs)}/{len(rs)}",
+                  ",".join(str(r["rule"]["n_v"]) for r in rs), ",".join(str(r["off"]["n_v"]) for r in rs))
+    con.print(t)
+    return rows

@@ -201,6 +201,83 @@ def static_trajectories(traj: Trajectories, candidates: np.ndarray, config: Visi
     return static, dom
 
 
+def camera_moves(dom, config: VisionConfig) -> bool:
+    """Whether the dominant (background) motion is a moving camera rather than pose noise: its
+    peak rotation from the first valid frame reaches ``camera_rotation``, or a static point 2 m
+    in front of the first camera moves by ``camera_translation`` in the camera's frame. On the
+    static-camera paper preset the noise peaks at 0.50° and 11 mm (168 demos, seeds 0, 1, 3–6);
+    1° of simulated sway measures 1.1° and 25 mm or more."""
+    v = np.flatnonzero(dom.valid)
+    if len(v) < 2:
+        return False
+    R, t = dom.R[v], dom.t[v]
+    rel = np.einsum("nij,kj->nik", R, R[0])  # R_n R_0^T
+    ang = np.arccos(np.clip((np.einsum("nii->n", rel) - 1.0) / 2.0, -1.0, 1.0))
+    p = np.array([0.0, 0.0, 2.0])
+    ref = R[0].T @ (p - t[0])  # the point in the background's frame
+    moved = np.linalg.norm(R @ ref + t - p, axis=1)
+    return bool(ang.max() >= config.camera_rotation or moved.max() >= config.camera_translation)
+
+
+def edge_sliders(traj: Trajectories, candidates: np.ndarray, dom, config: VisionConfig) -> np.ndarray:
+    """Which candidate trajectories (not static) are static points sliding along an image edge.
+
+    ``dom`` is the background motion on the keyframes (:func:`static_trajectories`). For each
+    candidate detected on a straight edge (``traj.edge`` ratio < ``slide_isotropy``) the point
+    where it was first seen on a keyframe is held static and reprojected with the background
+    motion; the offset of the tracked pixel from it must lie along the edge (its component on
+    the edge normal ≤ ``slide_tolerance`` px + 10 % of the offset, 90th percentiles) and reach
+    3 px. The intrinsics are recovered from the trajectories themselves (uv = K·xyz/z exactly,
+    as lifting used them). Returns a (len(candidates),) bool mask; all False without edge
+    information or when :func:`camera_moves` says the camera is static (a static point then
+    does not move in the image, so it cannot slide)."""
+    out = np.zeros(len(candidates), dtype=bool)
+    if traj.edge is None or config.slide_isotropy <= 0 or not len(candidates) or not camera_moves(dom, config):
+        return out
+    edgy = traj.edge[candidates, 0] < config.slide_isotropy
+    if not edgy.any():
+        return out
+    from kinograph.vision.poses import apply_rows
+
+    # intrinsics from the observations
+    z = traj.xyz[:, 2].astype(float)
+    rows = np.flatnonzero(z > 0.05)
+    rows = rows[:: max(1, len(rows) // 20000)]
+    X = traj.xyz[rows].astype(float)
+    fx, cx = np.linalg.lstsq(np.c_[X[:, 0] / X[:, 2], np.ones(len(rows))], traj.uv[rows, 0].astype(float), rcond=None)[0]
+    fy, cy = np.linalg.lstsq(np.c_[X[:, 1] / X[:, 2], np.ones(len(rows))], traj.uv[rows, 1].astype(float), rcond=None)[0]
+    kf = choose_keyframes(traj.n_frames, config.max_keyframes)
+    kf_index = np.full(traj.n_frames, -1, dtype=np.int64)
+    kf_index[kf] = np.arange(len(kf))
+    want = np.zeros(traj.n_tracks, dtype=bool)
+    want[candidates[edgy]] = True
+    fk = kf_index[traj.frame]
+    sel = np.flatnonzero(want[traj.track] & (fk >= 0))
+    sel = sel[dom.valid[fk[sel]]]
+    if not len(sel):
+        return out
+    order = sel[np.argsort(traj.track[sel], kind="stable")]  # by track, frames ascending
+    tid, f = traj.track[order], fk[order]
+    x = traj.xyz[order].astype(float)
+    loc = apply_rows(dom.R, dom.t, f, x, inverse=True)  # in the background's frame
+    starts = np.searchsorted(tid, candidates)
+    ends = np.searchsorted(tid, candidates, side="right")
+    first = np.repeat(starts, ends - starts)
+    xh = np.einsum("nij,nj->ni", dom.R[f], loc[first]) + dom.t[f]  # the first point, held static
+    uh = np.c_[fx * xh[:, 0] / xh[:, 2] + cx, fy * xh[:, 1] / xh[:, 2] + cy]
+    r = traj.uv[order].astype(float) - uh
+    nrm = traj.edge[tid, 1:].astype(float)
+    perp = np.abs((r * nrm).sum(1))
+    mag = np.linalg.norm(r, axis=1)
+    for k in np.flatnonzero(edgy):
+        a, b = starts[k], ends[k]
+        if b - a < 3:
+            continue
+        m90 = np.percentile(mag[a:b], 90)
+        out[k] = m90 >= 3.0 and np.percentile(perp[a:b], 90) <= config.slide_tolerance + 0.1 * m90
+    return out
+
+
 def cluster_trajectories(traj: Trajectories, config: VisionConfig = VisionConfig(), rng: np.random.Generator | None = None) -> Clustering:
     """Cluster trajectories into rigidly moving groups; cluster 0 is the static background.
 
@@ -209,6 +286,8 @@ def cluster_trajectories(traj: Trajectories, config: VisionConfig = VisionConfig
     2. Static ones (:func:`static_trajectories`) form cluster 0, the background. Only the moving
        ones are clustered further: a static trajectory is consistent with every body that was
        at rest while it was seen, and would chain bodies together.
+       When the camera moves, static points sliding along an image edge
+       (:func:`edge_sliders`) are left out (-1).
     3. Up to ``max_trajectories`` moving candidates are sampled (probability ∝ sqrt(length),
        seeded) for the O(N²) affinity on ≤ ``max_keyframes`` keyframes, then weighted average
        linkage. Clusters smaller than ``min_cluster_size`` become noise (-1).
@@ -229,9 +308,12 @@ def cluster_trajectories(traj: Trajectories, config: VisionConfig = VisionConfig
     cand, Xall, on_kf = cand[keep], Xall[:, keep], on_kf[keep]
     if len(cand) == 0:
         return Clustering(labels, kf, cand)
-    static, _ = static_trajectories(traj, cand, cfg, rng)
+    static, dom = static_trajectories(traj, cand, cfg, rng)
     labels[cand[static]] = 0
-    mv = np.flatnonzero(~static)
+    # static points that a moving camera set sliding along an edge: neither background nor parts
+    sliding = np.zeros(len(cand), dtype=bool)
+    sliding[~static] = edge_sliders(traj, cand[~static], dom, cfg)
+    mv = np.flatnonzero(~static & ~sliding)
     if len(mv) < cfg.min_cluster_size:
         return Clustering(labels, kf, cand[mv])
     cand, Xall, on_kf = cand[mv], Xall[:, mv], on_kf[mv]

@@ -41,6 +41,13 @@ class VisionConfig:
       min_cluster_size: clusters with fewer trajectories are noise.
       static_tolerance: a trajectory whose 90th-percentile displacement relative to the dominant
                         (background) motion stays below this + 3·σ(z) is static background.
+      slide_isotropy, slide_tolerance, camera_rotation, camera_translation: when the camera
+                        moves (the background's peak rotation ≥ camera_rotation rad, or a static
+                        point 2 m ahead moves ≥ camera_translation m), a moving trajectory on a
+                        straight edge (structure-tensor λ_min/λ_max < slide_isotropy) whose image
+                        offset from where a static point would be stays along that edge (within
+                        slide_tolerance px + 10 % of the offset) is a static point KLT let slide
+                        along the edge (the aperture problem): it is not clustered (0 = off).
       motion_scale, min_weight: a rigid-looking pair counts as full evidence once its relative
                         vector changed by motion_scale metres (it was seen moving); a pair that
                         stayed still counts min_weight (see clustering.py).
@@ -112,6 +119,10 @@ class VisionConfig:
     refine_rounds: int = 2
     join_fragments: bool = True
     static_tolerance: float = 0.015
+    slide_isotropy: float = 0.2
+    slide_tolerance: float = 1.0
+    camera_rotation: float = 0.0131  # 0.75°
+    camera_translation: float = 0.016
     motion_scale: float = 0.05
     min_weight: float = 0.1
     min_part_trajectories: int = 7

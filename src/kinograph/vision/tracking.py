@@ -21,6 +21,10 @@ class Trajectories:
     xyz:   (m, 3) float32 position in the camera frame of that image, metres.
     uv:    (m, 2) float32 pixel position.
     n_frames: number of frames in the video; n_tracks: number of trajectory ids.
+    edge:  optional (n_tracks, 3) float32 per trajectory, from the structure tensor of the image
+           where the feature was detected: (λ_min / λ_max, n_x, n_y), n the unit direction of the
+           strongest gradient. A small ratio means the feature sits on a straight edge (normal n),
+           along which KLT cannot tell motion from none (the aperture problem). None when unknown.
     frame_start: (n_frames + 1,) offsets: observations of frame f are rows frame_start[f]:frame_start[f+1].
     """
 
@@ -30,6 +34,7 @@ class Trajectories:
     uv: np.ndarray
     n_frames: int
     n_tracks: int
+    edge: np.ndarray | None = None
 
     @property
     def frame_start(self) -> np.ndarray:
@@ -54,7 +59,40 @@ class Trajectories:
 
     @property
     def nbytes(self) -> int:
-        return self.frame.nbytes + self.track.nbytes + self.xyz.nbytes + self.uv.nbytes
+        return self.frame.nbytes + self.track.nbytes + self.xyz.nbytes + self.uv.nbytes + (0 if self.edge is None else self.edge.nbytes)
+
+
+def structure_tensor_at(gray: np.ndarray, xy: np.ndarray, half: int = 3) -> np.ndarray:
+    """(k, 3) float32 (λ_min / λ_max, n_x, n_y) of the gradient structure tensor summed over the
+    (2·half + 1)² window around each pixel xy (k, 2); n is the eigenvector of λ_max (the edge
+    normal). Only the windows are differentiated, so this costs O(k), not a full-image filter."""
+    out = np.zeros((len(xy), 3), np.float32)
+    if not len(xy):
+        return out
+    H, W = gray.shape
+    r = half + 1
+    u = np.clip(np.rint(xy[:, 0]).astype(int), r, W - 1 - r)
+    v = np.clip(np.rint(xy[:, 1]).astype(int), r, H - 1 - r)
+    off = np.arange(-r, r + 1)
+    patch = gray[v[:, None, None] + off[None, :, None], u[:, None, None] + off[None, None, :]].astype(np.float32)
+    gx = (patch[:, 1:-1, 2:] - patch[:, 1:-1, :-2]) * 0.5
+    gy = (patch[:, 2:, 1:-1] - patch[:, :-2, 1:-1]) * 0.5
+    a, b, c = (gx * gx).sum((1, 2)), (gx * gy).sum((1, 2)), (gy * gy).sum((1, 2))
+    tr, det = a + c, a * c - b * b
+    disc = np.sqrt(np.maximum(tr * tr / 4.0 - det, 0.0))
+    l1, l2 = tr / 2.0 + disc, tr / 2.0 - disc
+    # (M - l1 I) n = 0: n ∝ (b, l1 - a) or (l1 - c, b), whichever is the better conditioned
+    n1, n2 = np.stack([b, l1 - a], 1), np.stack([l1 - c, b], 1)
+    n = np.where((np.hypot(*n1.T) >= np.hypot(*n2.T))[:, None], n1, n2)
+    nn = np.hypot(n[:, 0], n[:, 1])
+    flat = nn <= 1e-9 * np.maximum(l1, 1e-12)  # isotropic or textureless: any direction
+    n[flat] = (1.0, 0.0)
+    nx, ny = n[:, 0], n[:, 1]
+    nn = np.where(flat, 1.0, nn)
+    out[:, 0] = np.where(l1 > 0, np.maximum(l2, 0.0) / np.maximum(l1, 1e-12), 1.0)
+    out[:, 1] = nx / nn
+    out[:, 2] = ny / nn
+    return out
 
 
 class _Growable:
@@ -137,6 +175,7 @@ class FeatureTracker:
         self._kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * config.tag_margin + 1,) * 2) if config.tag_margin > 0 else None
         self._last_frame = _IdMap(1, np.int64, -1)
         self._last_xyz = _IdMap(3, np.float64, np.nan)
+        self._edge = _IdMap(3, np.float32, np.nan)
         self.stats = {"jump_cut": 0, "detected": 0, "fb_rejected": 0, "tag_rejected": 0, "lift_rejected": 0, "observations": 0}
 
     # -- per frame ---------------------------------------------------------------------------
@@ -193,7 +232,9 @@ class FeatureTracker:
                 cut = jump > cfg.max_jump * gap + 0.006 * z * z
                 if cut.any():
                     w = np.flatnonzero(has)[cut]
+                    info = self._edge.get(self._ids[w])  # the same feature, a new trajectory
                     self._ids[w] = np.arange(self._next_id, self._next_id + len(w))
+                    self._edge.set(self._ids[w], info)
                     self._next_id += len(w)
                     self.stats["jump_cut"] += len(w)
             self._last_frame.set(self._ids[ok], self._frame)
@@ -277,8 +318,10 @@ class FeatureTracker:
                 break
         new = xy[chosen]
         self.stats["detected"] += len(new)
+        ids = np.arange(self._next_id, self._next_id + len(new))
+        self._edge.set(ids, structure_tensor_at(gray, new))
         self._pts = np.concatenate([self._pts, new.astype(np.float32)])
-        self._ids = np.concatenate([self._ids, np.arange(self._next_id, self._next_id + len(new))])
+        self._ids = np.concatenate([self._ids, ids])
         self._next_id += len(new)
 
     def _candidates(self, gray: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -326,4 +369,5 @@ class FeatureTracker:
             uv=self._uv_col.get(),
             n_frames=self._frame,
             n_tracks=len(uniq),
+            edge=self._edge.get(uniq.astype(np.int64)).astype(np.float32),
         )
