@@ -69,7 +69,8 @@ def map_parts(parts: dict[str, PoseTrack], truth: dict[str, PoseTrack], config: 
     mapping: dict[str, str] = {}
     rows = []
     for e in errs:
-        ok = e.translation_median <= config.max_translation and e.rotation_median <= config.max_rotation
+        # a position-only part (rotation not observable) is matched on its translation alone
+        ok = e.translation_median <= config.max_translation and (math.isnan(e.rotation_median) or e.rotation_median <= config.max_rotation)
         if ok:
             mapping[e.part] = e.truth
         rows.append({**e.to_dict(), "matched": bool(ok)})

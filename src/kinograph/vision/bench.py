@@ -158,7 +158,8 @@ def run_bench(frames: int = 300, long: int = 3000, width: int = 640, height: int
                     nv.append(res.n_parts)
                     for e in match_parts({q.name: q.track for q in res.parts}, gt.parts):
                         et.append(1000 * e.translation_median)
-                        er.append(math.degrees(e.rotation_median))
+                        if not math.isnan(e.rotation_median):
+                            er.append(math.degrees(e.rotation_median))
                 sv = sum(int(n == nstar) for n in nv)
                 t.add_row(obj, str(nstar), ",".join(map(str, nv)), f"{sv}/{len(nv)}",
                           f"{_median(et):.1f}" if et else "–", f"{_median(er):.2f}" if er else "–", f"{_median(fps):.0f}")

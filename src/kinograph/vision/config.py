@@ -76,6 +76,12 @@ class VisionConfig:
       entry_exit_speed: (m/s; a rotation counts at 0.2 m from its axis) a part that appears after
                         the first frames and vanishes before the last ones, moving faster than
                         this over its first and its last 5 seen frames, is the arm (0 = off).
+      line_width, line_axis_angle (rad): a part whose features lie on a line (the second
+                        principal spread of their positions below line_width m) parallel to the
+                        axis of its position-only revolute fit (within line_axis_angle) cannot
+                        show its rotation about that line (a refrigerator door's handle turning
+                        about the parallel hinge); its track is reported position-only
+                        (orientations None) and fitted on positions (line_width 0 = off).
       ransac_iterations, ransac_threshold (m): Kabsch-RANSAC per frame; a feature at depth z is an
                         inlier within ransac_threshold + 3·√2·σ(z).
       depth_sigma0, depth_sigma2: noise model of a lifted feature, σ(z) = σ0 + σ2·z² metres
@@ -137,6 +143,8 @@ class VisionConfig:
     hand_rotation: float = 0.15
     entry_exit_speed: float = 0.15
     contour_gap: float = 0.5
+    line_width: float = 0.04
+    line_axis_angle: float = 0.436  # 25°
     ransac_iterations: int = 40
     max_pose_tracks: int = 150
     ransac_threshold: float = 0.01

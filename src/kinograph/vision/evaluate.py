@@ -35,18 +35,27 @@ class TrackError:
             "truth": self.truth,
             "translation_mm_median": 1000 * self.translation_median,
             "translation_mm_p90": 1000 * self.translation_p90,
-            "rotation_deg_median": float(np.degrees(self.rotation_median)),
-            "rotation_deg_p90": float(np.degrees(self.rotation_p90)),
+            # null for a position-only part (its rotation was not observable)
+            "rotation_deg_median": None if np.isnan(self.rotation_median) else float(np.degrees(self.rotation_median)),
+            "rotation_deg_p90": None if np.isnan(self.rotation_p90) else float(np.degrees(self.rotation_p90)),
             "frames": self.n_frames,
         }
 
 
 def track_error(part: PoseTrack, truth: PoseTrack) -> TrackError:
-    """Motion error of a perceived part track against a ground-truth body track (same length)."""
+    """Motion error of a perceived part track against a ground-truth body track (same length).
+
+    The translation error is that of the part's reference point moved by the true body motion,
+    which needs no orientation of the part; a position-only part track (orientations None: its
+    rotation was not observable) gets rotation errors NaN."""
     v = part.valid & truth.valid
     idx = np.flatnonzero(v)
-    if len(idx) == 0 or part.orientations is None or truth.orientations is None:
+    if len(idx) == 0 or truth.orientations is None:
         return TrackError(part.name, truth.name, np.inf, np.inf, np.pi, np.pi, 0)
+    position_only = part.orientations is None
+    if position_only:
+        part = PoseTrack(part.positions, np.tile([0.0, 0.0, 0.0, 1.0], (len(part.positions), 1)), part.timestamps,
+                         part.valid, part.name, part.frame)
     f0 = int(np.flatnonzero(part.valid)[0])
     if not truth.valid[f0]:
         f0 = idx[0]
@@ -62,6 +71,9 @@ def track_error(part: PoseTrack, truth: PoseTrack) -> TrackError:
     pred_q = se3.quat_multiply(Mq, np.broadcast_to(Q0, (len(idx), 4)))
     et = np.linalg.norm(part.positions[idx] - pred_c, axis=1)
     er = se3.quat_angle(part.orientations[idx], pred_q)
+    if position_only:
+        return TrackError(part.name, truth.name, float(np.median(et)), float(np.percentile(et, 90)),
+                          float("nan"), float("nan"), len(idx))
     return TrackError(part.name, truth.name, float(np.median(et)), float(np.percentile(et, 90)),
                       float(np.median(er)), float(np.percentile(er, 90)), len(idx))
 
@@ -73,7 +85,8 @@ def match_parts(parts: dict[str, PoseTrack], truth: dict[str, PoseTrack]) -> lis
     if not pn or not tn:
         return []
     E = [[track_error(parts[a], truth[b]) for b in tn] for a in pn]
-    cost = np.array([[min(e.translation_median, 1e3) + 0.1 * min(e.rotation_median, 10) for e in row] for row in E])
+    cost = np.array([[min(e.translation_median, 1e3) + 0.1 * (0.0 if np.isnan(e.rotation_median) else min(e.rotation_median, 10))
+                      for e in row] for row in E])
     r, c = linear_sum_assignment(cost)
     return [E[i][j] for i, j in zip(r, c)]
 

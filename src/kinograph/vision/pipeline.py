@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from kinograph.errors import KinographError
 from kinograph.kinematics import se3
 from kinograph.types import PoseTrack
 from kinograph.vision.clustering import Clustering, cluster_trajectories
@@ -394,6 +395,45 @@ def follower_spread(h: ClusterMotion, p: ClusterMotion) -> tuple[float, float, i
     return spread, rot, n
 
 
+def line_direction(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Principal direction of a point set and its second principal spread (std, m): a small
+    spread means the points lie on a line along that direction."""
+    P = np.asarray(points, dtype=float)
+    if len(P) < 3:
+        return np.array([1.0, 0.0, 0.0]), 0.0
+    P = P - P.mean(axis=0)
+    w, V = np.linalg.eigh(P.T @ P / len(P))
+    return V[:, -1], float(np.sqrt(max(w[-2], 0.0)))
+
+
+def rotation_unobservable(part: "Part", cfg: VisionConfig) -> bool:
+    """Whether the part's features lie on a line (second principal spread < ``line_width``)
+    parallel, within ``line_axis_angle``, to the axis of the revolute joint its positions alone
+    fit: Kabsch cannot see a rotation about the line its features span, so its orientation
+    track says (nearly) nothing about that joint's angle, while the positions on the arc do.
+    (A line across the axis — a handle turning about a perpendicular hinge — does show it.)"""
+    if part.track.orientations is None:
+        return False
+    d, spread = line_direction(part.points)
+    if spread >= cfg.line_width:
+        return False
+    from kinograph.kinematics.models import FitConfig, fit_all
+
+    tr = part.track
+    try:
+        m = fit_all(PoseTrack(tr.positions, None, tr.timestamps, tr.valid), FitConfig()).models["revolute"]
+    except (KinographError, ValueError, np.linalg.LinAlgError):
+        return False
+    a = np.asarray(m.axis, dtype=float)
+    a = a / np.linalg.norm(a)
+    return bool(np.arccos(min(1.0, abs(float(a @ d)))) < cfg.line_axis_angle)
+
+
+def _position_only(part: "Part") -> "Part":
+    tr = part.track
+    return replace(part, track=PoseTrack(tr.positions, None, tr.timestamps, tr.valid, tr.name, tr.frame))
+
+
 def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamps: np.ndarray | None = None,
             rng: np.random.Generator | None = None) -> tuple[list[Part], ClusterMotion | None, int, list[Rejected], Clustering, dict[str, float]]:
     """Cluster trajectories and turn the clusters into parts (no I/O; used by :func:`perceive`)."""
@@ -523,6 +563,10 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
                 rejected.append(Rejected(p.cluster, "moving when first and last seen (hand/arm)",
                                          p.n_trajectories, p.frames_seen, {"entry_speed": a, "exit_speed": b}))
     parts = [p for p in parts if p.name not in drop]
+    # a part seen as a line of features parallel to its rotation axis: the rotation is not
+    # observable (the pose fit holds it near the previous frame's), the positions carry it
+    if cfg.line_width > 0:
+        parts = [_position_only(p) if rotation_unobservable(p, cfg) else p for p in parts]
     parts.sort(key=lambda p: -p.n_trajectories)
     parts = [replace(p, name=f"part{i + 1}", track=replace(p.track, name=f"part{i + 1}")) for i, p in enumerate(parts)]
     timings["select"] = time.perf_counter() - t2
