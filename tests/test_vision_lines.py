@@ -75,5 +75,7 @@ def test_features_spread_over_the_door_or_across_the_hinge_keep_their_orientatio
     assert not rotation_unobservable(_part(plane, rotation_seen=1.0), cfg)
     across = _line([1.0, 0.0, 0.0], length=0.3)  # a horizontal handle on a vertical hinge
     assert not rotation_unobservable(_part(across, rotation_seen=1.0), cfg)
+    # a line along the hinge whose orientation did turn with the arc keeps it
+    assert not rotation_unobservable(_part(_line([0.0, 1.0, 0.1]), rotation_seen=1.0), cfg)
     # switched off, the line along the hinge keeps its orientation too
     assert not rotation_unobservable(_part(_line([0.0, 1.0, 0.1]), 0.3), VisionConfig(line_width=0.0))

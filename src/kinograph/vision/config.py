@@ -76,11 +76,12 @@ class VisionConfig:
       entry_exit_speed: (m/s; a rotation counts at 0.2 m from its axis) a part that appears after
                         the first frames and vanishes before the last ones, moving faster than
                         this over its first and its last 5 seen frames, is the arm (0 = off).
-      line_width, line_axis_angle (rad): a part whose features lie on a line (the second
-                        principal spread of their positions below line_width m) parallel to the
-                        axis of its position-only revolute fit (within line_axis_angle) cannot
-                        show its rotation about that line (a refrigerator door's handle turning
-                        about the parallel hinge); its track is reported position-only
+      line_width, line_axis_angle (rad), line_lag: a part whose features lie on a line (the
+                        second principal spread of their positions below line_width m) parallel
+                        to the axis of its position-only revolute fit (within line_axis_angle)
+                        cannot show its rotation about that line (a refrigerator door's handle
+                        turning about the parallel hinge); if its orientation turned by less than
+                        line_lag of that arc's angle, its track is reported position-only
                         (orientations None) and fitted on positions (line_width 0 = off).
       ransac_iterations, ransac_threshold (m): Kabsch-RANSAC per frame; a feature at depth z is an
                         inlier within ransac_threshold + 3·√2·σ(z).
@@ -145,6 +146,7 @@ class VisionConfig:
     contour_gap: float = 0.5
     line_width: float = 0.04
     line_axis_angle: float = 0.436  # 25°
+    line_lag: float = 0.75
     ransac_iterations: int = 40
     max_pose_tracks: int = 150
     ransac_threshold: float = 0.01

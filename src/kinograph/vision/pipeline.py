@@ -409,8 +409,9 @@ def line_direction(points: np.ndarray) -> tuple[np.ndarray, float]:
 def rotation_unobservable(part: "Part", cfg: VisionConfig) -> bool:
     """Whether the part's features lie on a line (second principal spread < ``line_width``)
     parallel, within ``line_axis_angle``, to the axis of the revolute joint its positions alone
-    fit: Kabsch cannot see a rotation about the line its features span, so its orientation
-    track says (nearly) nothing about that joint's angle, while the positions on the arc do.
+    fit, and its orientation turned by less than ``line_lag`` of that arc's angle: Kabsch cannot
+    see a rotation about the line its features span, so its orientation track lags the joint's
+    angle, while the positions on the arc show it.
     (A line across the axis — a handle turning about a perpendicular hinge — does show it.)"""
     if part.track.orientations is None:
         return False
@@ -426,7 +427,13 @@ def rotation_unobservable(part: "Part", cfg: VisionConfig) -> bool:
         return False
     a = np.asarray(m.axis, dtype=float)
     a = a / np.linalg.norm(a)
-    return bool(np.arccos(min(1.0, abs(float(a @ d)))) < cfg.line_axis_angle)
+    if np.arccos(min(1.0, abs(float(a @ d)))) >= cfg.line_axis_angle:
+        return False
+    # an orientation that nonetheless turned with the arc (the line is not exactly parallel,
+    # or the prior held it well) is kept; one that lags it is the unobservable rotation
+    v = np.flatnonzero(tr.valid)
+    seen = float(se3.quat_angle(tr.orientations[v], np.broadcast_to(tr.orientations[v[0]], (len(v), 4))).max())
+    return bool(seen < cfg.line_lag * float(m.range[1] - m.range[0]))
 
 
 def _position_only(part: "Part") -> "Part":
