@@ -79,3 +79,35 @@ def test_features_spread_over_the_door_or_across_the_hinge_keep_their_orientatio
     assert not rotation_unobservable(_part(_line([0.0, 1.0, 0.1]), rotation_seen=1.0), cfg)
     # switched off, the line along the hinge keeps its orientation too
     assert not rotation_unobservable(_part(_line([0.0, 1.0, 0.1]), 0.3), VisionConfig(line_width=0.0))
+
+
+def test_outputs_of_a_position_only_part():
+    """perception.json, the trajectory plot and the learned graph take a position-only part."""
+    import json
+
+    from kinograph.fusion import fuse
+    from kinograph.vision.clustering import Clustering
+    from kinograph.vision.overlay import trajectory_plot
+    from kinograph.vision.pipeline import Perception, perception_to_dict
+    from kinograph.vision.tracking import Trajectories
+
+    part = _part(_line([0.0, 1.0, 0.1]), rotation_seen=0.2)
+    tr = part.track
+    from dataclasses import replace
+
+    part = replace(part, track=PoseTrack(tr.positions, None, tr.timestamps, tr.valid, "part1", "camera0"))
+    world = PoseTrack(np.zeros((T, 3)), np.tile([0, 0, 0, 1.0], (T, 1)), tr.timestamps, None, "world", "camera0")
+    empty = Trajectories(np.zeros(0, np.int32), np.zeros(0, np.int32), np.zeros((0, 3), np.float32),
+                         np.zeros((0, 2), np.float32), T, 0)
+    per = Perception([part], world, 0, [], empty, Clustering(np.zeros(0, np.int64), np.arange(T), np.zeros(0, np.int64)),
+                     T, {}, {})
+    doc = perception_to_dict(per)
+    assert doc["parts"][0]["track"]["orientations"] is None
+    json.dumps(doc, allow_nan=False)
+    img = trajectory_plot(per)
+    assert img.ndim == 3 and img.shape[2] == 3
+    g = fuse({"world": world, "part1": part.track}, "The door swings open.").graph
+    (j,) = g.joints
+    assert j.type == "revolute"
+    a = np.asarray(j.axis) / np.linalg.norm(j.axis)
+    assert abs(a[1]) > math.cos(math.radians(5))  # the hinge, from the positions alone

@@ -82,7 +82,10 @@ def trajectory_plot(perception, size: tuple[int, int] = (900, 600)) -> np.ndarra
                 val = tr.positions[:, k]
             else:
                 q = tr.orientations
-                val = np.degrees(2 * np.arccos(np.clip(np.abs(q[:, 3]), 0, 1)))
+                if q is None:  # a position-only part: its rotation was not observable
+                    val = np.full(len(tr.positions), np.nan)
+                else:
+                    val = np.degrees(2 * np.arccos(np.clip(np.abs(q[:, 3]), 0, 1)))
             series.append((np.where(tr.valid, val, np.nan), PALETTE[i % len(PALETTE)]))
         allv = np.concatenate([s[0] for s in series]) if series else np.array([0.0])
         allv = allv[np.isfinite(allv)]
