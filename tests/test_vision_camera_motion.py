@@ -110,3 +110,46 @@ def test_tracker_records_the_edge_of_every_trajectory():
     assert np.isfinite(res.edge).all()
     assert ((res.edge[:, 0] >= 0) & (res.edge[:, 0] <= 1)).all()
     assert np.allclose(np.hypot(res.edge[:, 1], res.edge[:, 2]), 1.0, atol=1e-4)
+
+
+def _short_lived_background(pan_deg: float, T: int = 120, life: int = 12, per_frame: int = 12, seed: int = 2):
+    """A panning camera whose static points are each seen for ``life`` frames only (they leave
+    the view), ``per_frame`` new ones a frame: the background of a moving camera."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    n = 0
+    truth = []
+    for f in range(T):
+        a = pan_deg * f / (T - 1)
+        truth.append(a)
+    for birth in range(0, T - life):
+        L = np.c_[rng.uniform(-1.0, 1.0, per_frame), rng.uniform(-0.7, 0.7, per_frame), rng.uniform(2.5, 3.5, per_frame)]
+        for f in range(birth, birth + life):
+            R = _pan(truth[f])
+            X = L @ R.T + rng.normal(0.0, 0.001, L.shape)
+            for k, x in enumerate(X):
+                rows.append((f, n + k, x))
+        n += per_frame
+    rows.sort(key=lambda r: r[0])
+    frame = np.array([r[0] for r in rows], np.int32)
+    track = np.array([r[1] for r in rows], np.int32)
+    xyz = np.array([r[2] for r in rows], np.float32)
+    uv = np.c_[F * xyz[:, 0] / xyz[:, 2] + CX, F * xyz[:, 1] / xyz[:, 2] + CY].astype(np.float32)
+    return Trajectories(frame, track, xyz, uv, T, n), float(max(truth))
+
+
+def test_the_background_of_a_moving_camera_is_posed_from_enough_trajectories():
+    traj, peak = _short_lived_background(pan_deg=3.0)
+    cand = np.flatnonzero(traj.lengths() >= 8)
+
+    def peak_rotation(cfg):
+        static, dom = static_trajectories(traj, cand, cfg, np.random.default_rng(0))
+        v = np.flatnonzero(dom.valid)
+        rel = np.einsum("nij,kj->nik", dom.R[v], dom.R[v[0]])
+        return np.degrees(np.arccos(np.clip((np.einsum("nii->n", rel) - 1) / 2, -1, 1))).max(), static.mean(), dom.valid.mean()
+
+    rot, frac, posed = peak_rotation(VisionConfig())
+    assert abs(rot - peak) < 0.1 and frac > 0.95 and posed > 0.98
+    # from max_pose_tracks (150) trajectories the chained poses drift (here 0.2°) and lose frames
+    rot150, _, posed150 = peak_rotation(VisionConfig(max_background_tracks=150))
+    assert abs(rot150 - peak) > abs(rot - peak) and posed150 < posed

@@ -12,7 +12,7 @@ overlap, and a few outlier trajectories cannot chain two bodies together (averag
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -179,6 +179,12 @@ def static_trajectories(traj: Trajectories, candidates: np.ndarray, config: Visi
                        len(kf), traj.n_tracks)
     traj = sub
     dom = estimate_motion(traj, member, config, rng, refine_iterations=1)
+    if camera_moves(dom, config) and config.max_background_tracks > config.max_pose_tracks:
+        # a moving camera: the background's trajectories are short-lived, and a sample of
+        # max_pose_tracks leaves mid-video keyframes with a handful of them (the chained poses
+        # then drift by tens of degrees); use more
+        dom = estimate_motion(traj, member, replace(config, max_pose_tracks=config.max_background_tracks), rng,
+                              refine_iterations=1)
     rows = np.flatnonzero(member[traj.track] & dom.valid[traj.frame])
     f = traj.frame[rows]
     X = traj.xyz[rows].astype(float)

@@ -89,6 +89,10 @@ class VisionConfig:
                         (after the 5×5 median); scales RANSAC and clustering tolerances.
       max_pose_tracks:  a cluster's pose is estimated from at most this many of its
                         trajectories (a seeded random subset, ∝ length).
+      max_background_tracks: the same for the static background (and the dominant motion that
+                        finds it) when the camera moves: its background trajectories are
+                        short-lived, and 150 of them leave mid-video frames with a handful of
+                        features (a static camera keeps max_pose_tracks).
       rotation_prior_radius: (m) each frame's rotation is regularised towards its neighbour's as
                         if an isotropic cloud of this spread moved with it (0 = off): the rotation
                         about a line of collinear features (a drawer's handle) is unobservable.
@@ -149,6 +153,7 @@ class VisionConfig:
     line_lag: float = 0.75
     ransac_iterations: int = 40
     max_pose_tracks: int = 150
+    max_background_tracks: int = 1000
     ransac_threshold: float = 0.01
     depth_sigma0: float = 0.0005
     depth_sigma2: float = 0.0005

@@ -23,7 +23,7 @@ import numpy as np
 from kinograph.errors import KinographError
 from kinograph.kinematics import se3
 from kinograph.types import PoseTrack
-from kinograph.vision.clustering import Clustering, cluster_trajectories
+from kinograph.vision.clustering import Clustering, camera_moves, cluster_trajectories
 from kinograph.vision.config import VisionConfig
 from kinograph.vision.poses import ClusterMotion, depth_sigma, estimate_motion, estimate_motion_trimmed, relative_motion
 from kinograph.vision.fragments import merge_fragments
@@ -485,6 +485,8 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
                 labels[mem[bad]] = -1
                 motions[c], kept = estimate_motion_trimmed(traj, labels == c, cfg, rng)
                 labels[(labels == c) & ~kept] = -1
+    if cfg.max_background_tracks > cfg.max_pose_tracks and camera_moves(motions[bg], cfg):
+        motions[bg] = estimate_motion(traj, labels == bg, replace(cfg, max_pose_tracks=cfg.max_background_tracks), rng)
     base = motions[bg]
     rejected: list[Rejected] = []
     cands: list[Part] = []
