@@ -106,6 +106,11 @@ def test_outputs_of_a_position_only_part():
     json.dumps(doc, allow_nan=False)
     img = trajectory_plot(per)
     assert img.ndim == 3 and img.shape[2] == 3
+    from kinograph.cli.learn import position_only_lines
+
+    (line,) = position_only_lines(per)
+    assert line.startswith("part1: position-only")
+    assert position_only_lines(replace(per, parts=[replace(part, track=tr)])) == []
     g = fuse({"world": world, "part1": part.track}, "The door swings open.").graph
     (j,) = g.joints
     assert j.type == "revolute"

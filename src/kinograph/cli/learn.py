@@ -70,6 +70,13 @@ def _learn_options(language: str, backend: str, up: str | None):
     return replace(opts, vision=vision, fusion=replace(opts.fusion, fit=replace(opts.fusion.fit, up=parse_up(up))))
 
 
+def position_only_lines(perception) -> list[str]:
+    """One line per part reported position-only (its rotation was not observable)."""
+    return [f"{p.name}: position-only — its features lie on a line along its joint's axis, so its rotation "
+            f"is not observable; its joints were fitted on its positions"
+            for p in perception.parts if p.track.orientations is None]
+
+
 def run_learn(demo_path: Path, caption, captions_file, language: str, backend: str, out: Path, force: bool,
               console, quiet: bool = False, up: str | None = None):
     """Learn one demo and write graph.json, model.urdf and overlay.png atomically into ``out``."""
@@ -105,6 +112,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
             "assignment": dict(result.fusion.assignment),
             "mentions": [m.to_dict() for m in result.mentions],
             "caption_report": report,
+            "position_only_parts": [p.name for p in result.perception.parts if p.track.orientations is None],
             "seconds": elapsed,
         }
         write_urdf(tmp / "model.urdf", graph, name=demo_path.resolve().name)
@@ -122,6 +130,8 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
                       _vec(j.origin), _range(j), j.evidence, held.get(j.params.get("axis_variant"), "—"))
         console.print(t)
         console.print("vertical (up, camera0): " + (_vec(result.up) if result.up is not None else "none (axes free)"))
+        for line in position_only_lines(result.perception):
+            console.print(line, markup=False)
         if text:
             console.print(f"caption ({language}): {text}")
             for line in report:
