@@ -243,15 +243,17 @@ def edge_sliders(traj: Trajectories, candidates: np.ndarray, dom, config: Vision
     edgy = traj.edge[candidates, 0] < config.slide_isotropy
     if not edgy.any():
         return out
+    from kinograph.io.demo import Camera
     from kinograph.vision.poses import apply_rows
 
-    # intrinsics from the observations
+    # intrinsics from the observations (the image size is not needed to project)
     z = traj.xyz[:, 2].astype(float)
     rows = np.flatnonzero(z > 0.05)
     rows = rows[:: max(1, len(rows) // 20000)]
     X = traj.xyz[rows].astype(float)
     fx, cx = np.linalg.lstsq(np.c_[X[:, 0] / X[:, 2], np.ones(len(rows))], traj.uv[rows, 0].astype(float), rcond=None)[0]
     fy, cy = np.linalg.lstsq(np.c_[X[:, 1] / X[:, 2], np.ones(len(rows))], traj.uv[rows, 1].astype(float), rcond=None)[0]
+    camera = Camera(float(fx), float(fy), float(cx), float(cy), 0, 0)
     kf = choose_keyframes(traj.n_frames, config.max_keyframes)
     kf_index = np.full(traj.n_frames, -1, dtype=np.int64)
     kf_index[kf] = np.arange(len(kf))
@@ -270,8 +272,7 @@ def edge_sliders(traj: Trajectories, candidates: np.ndarray, dom, config: Vision
     ends = np.searchsorted(tid, candidates, side="right")
     first = np.repeat(starts, ends - starts)
     xh = np.einsum("nij,nj->ni", dom.R[f], loc[first]) + dom.t[f]  # the first point, held static
-    uh = np.c_[fx * xh[:, 0] / xh[:, 2] + cx, fy * xh[:, 1] / xh[:, 2] + cy]
-    r = traj.uv[order].astype(float) - uh
+    r = traj.uv[order].astype(float) - camera.project(xh)
     nrm = traj.edge[tid, 1:].astype(float)
     perp = np.abs((r * nrm).sum(1))
     mag = np.linalg.norm(r, axis=1)
