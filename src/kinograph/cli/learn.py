@@ -70,11 +70,15 @@ def _learn_options(language: str, backend: str, up: str | None):
     return replace(opts, vision=vision, fusion=replace(opts.fusion, fit=replace(opts.fusion.fit, up=parse_up(up))))
 
 
+def position_only_parts(perception) -> list[str]:
+    """Names of the parts reported position-only (their rotation was not observable)."""
+    return [p.name for p in perception.parts if p.track.orientations is None]
+
+
 def position_only_lines(perception) -> list[str]:
-    """One line per part reported position-only (its rotation was not observable)."""
-    return [f"{p.name}: position-only — its features lie on a line along its joint's axis, so its rotation "
-            f"is not observable; its joints were fitted on its positions"
-            for p in perception.parts if p.track.orientations is None]
+    """One line per part reported position-only."""
+    return [f"{name}: position-only — its features lie on a line along its joint's axis, so its rotation "
+            f"is not observable; its joints were fitted on its positions" for name in position_only_parts(perception)]
 
 
 def run_learn(demo_path: Path, caption, captions_file, language: str, backend: str, out: Path, force: bool,
@@ -112,7 +116,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
             "assignment": dict(result.fusion.assignment),
             "mentions": [m.to_dict() for m in result.mentions],
             "caption_report": report,
-            "position_only_parts": [p.name for p in result.perception.parts if p.track.orientations is None],
+            "position_only_parts": position_only_parts(result.perception),
             "seconds": elapsed,
         }
         write_urdf(tmp / "model.urdf", graph, name=demo_path.resolve().name)

@@ -52,10 +52,6 @@ def track_error(part: PoseTrack, truth: PoseTrack) -> TrackError:
     idx = np.flatnonzero(v)
     if len(idx) == 0 or truth.orientations is None:
         return TrackError(part.name, truth.name, np.inf, np.inf, np.pi, np.pi, 0)
-    position_only = part.orientations is None
-    if position_only:
-        part = PoseTrack(part.positions, np.tile([0.0, 0.0, 0.0, 1.0], (len(part.positions), 1)), part.timestamps,
-                         part.valid, part.name, part.frame)
     f0 = int(np.flatnonzero(part.valid)[0])
     if not truth.valid[f0]:
         f0 = idx[0]
@@ -64,16 +60,16 @@ def track_error(part: PoseTrack, truth: PoseTrack) -> TrackError:
     # M_t = G_t inv(G_f0)
     ip, iq = se3.invert(Gp[f0], Gq[f0])
     Mp, Mq = se3.compose(Gp[idx], Gq[idx], np.broadcast_to(ip, (len(idx), 3)), np.broadcast_to(iq, (len(idx), 4)))
-    # the part's own pose at f0 (its orientation should be the identity there)
+    # the part's reference point at f0, moved by the true motion
     c0 = part.positions[f0]
-    Q0 = part.orientations[f0]
     pred_c = Mp + se3.rotate(Mq, np.broadcast_to(c0, (len(idx), 3)))
-    pred_q = se3.quat_multiply(Mq, np.broadcast_to(Q0, (len(idx), 4)))
     et = np.linalg.norm(part.positions[idx] - pred_c, axis=1)
-    er = se3.quat_angle(part.orientations[idx], pred_q)
-    if position_only:
+    if part.orientations is None:
         return TrackError(part.name, truth.name, float(np.median(et)), float(np.percentile(et, 90)),
                           float("nan"), float("nan"), len(idx))
+    # the part's own orientation at f0 (it should be the identity there), moved likewise
+    pred_q = se3.quat_multiply(Mq, np.broadcast_to(part.orientations[f0], (len(idx), 4)))
+    er = se3.quat_angle(part.orientations[idx], pred_q)
     return TrackError(part.name, truth.name, float(np.median(et)), float(np.percentile(et, 90)),
                       float(np.median(er)), float(np.percentile(er, 90)), len(idx))
 
