@@ -66,6 +66,9 @@ class VisionConfig:
                         noise moves freely (an arm segment) and is rejected (0 = off).
       split_free_bodies: before rejecting such a part, try to split off the hand mixed into it
                         (pipeline.split_free_body) and keep the jointed piece.
+      split_articulated: split off a sub-body whose trajectories all step at one time under the
+                        part's motion and that articulates on the rest while it holds still (a
+                        backrest reclined on its seat; pipeline.split_articulated).
       max_residual:     clusters whose median per-frame rigid-fit RMS exceeds it (m) are non-rigid
                         (the hand/arm) and rejected.
       min_attached_ratio, hand_radius (m), hand_rotation (rad): hand/arm rejection rules, see
@@ -140,6 +143,7 @@ class VisionConfig:
     min_seen_fraction: float = 0.2
     max_joint_ratio: float = 6.0
     split_free_bodies: bool = True
+    split_articulated: bool = True
     min_motion: float = 0.02
     min_rotation: float = 0.05
     max_residual: float = 0.012

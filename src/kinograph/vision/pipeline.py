@@ -5,7 +5,8 @@
       -> refine_clusters (motions tested on every trajectory: merge, claim, release)
       -> part motions relative to the background -> rejection (few, short-lived, static, non-rigid)
       -> merge_fragments (one part seen at two times) -> free bodies split (a hand mixed into a
-         part) or rejected -> the hand rejected
+         part) or rejected -> the hand rejected -> a sub-body that articulated once split off
+         (a backrest reclined on its seat) -> position-only parts (rotation unobservable)
       -> Perception (parts as PoseTracks in camera0)
 
 See docs/vision.md for the method and how the hand/arm is rejected.
@@ -19,13 +20,15 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
+from scipy.ndimage import median_filter
 
 from kinograph.errors import KinographError
 from kinograph.kinematics import se3
 from kinograph.types import PoseTrack
 from kinograph.vision.clustering import Clustering, camera_moves, cluster_trajectories
 from kinograph.vision.config import VisionConfig
-from kinograph.vision.poses import ClusterMotion, depth_sigma, estimate_motion, estimate_motion_trimmed, relative_motion
+from kinograph.vision.poses import (ClusterMotion, apply_rows, depth_sigma, estimate_motion, estimate_motion_trimmed,
+                                    relative_motion)
 from kinograph.vision.fragments import merge_fragments
 from kinograph.vision.refine import refine_clusters
 from kinograph.vision.tracking import FeatureTracker, Trajectories
@@ -253,6 +256,146 @@ def split_free_body(traj: Trajectories, labels: np.ndarray, part: "Part", base: 
     labels[labels == part.cluster] = -1
     labels[best[2]] = part.cluster
     return best[0], best[1]
+
+
+def step_changes(traj: Trajectories, motion: ClusterMotion, members: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per member trajectory, the largest persistent step of its body coordinates under
+    ``motion`` (camera frame): L_f = M_f⁻¹ x(f) over the frames where the motion is valid, split
+    at the frame s maximising |mean L before s − mean L from s on| with ≥ ``k`` observations on
+    each side. Returns (step (m), frame of s); NaN / -1 for trajectories with < 2k observations.
+
+    A point of the body keeps its body coordinates; a point of a sub-body that articulated once
+    (a backrest that reclined, then moved with the seat) jumps between two of them, and every
+    point of that sub-body jumps at the same time. A glitch of a few frames barely moves a mean."""
+    steps = np.full(len(members), np.nan)
+    when = np.full(len(members), -1, dtype=np.int64)
+    rows_all = np.flatnonzero(np.isin(traj.track, members) & motion.valid[traj.frame])
+    if not len(rows_all):
+        return steps, when
+    loc = apply_rows(motion.R, motion.t, traj.frame[rows_all], traj.xyz[rows_all], inverse=True)
+    tid = traj.track[rows_all]
+    order = np.argsort(tid, kind="stable")  # rows are in frame order within a trajectory
+    tid, loc, fr = tid[order], loc[order], traj.frame[rows_all][order]
+    col = {int(t): i for i, t in enumerate(members)}
+    starts = np.searchsorted(tid, np.unique(tid))
+    ends = np.append(starts[1:], len(tid))
+    for a, b in zip(starts, ends):
+        n = b - a
+        if n < 2 * k:
+            continue
+        L = loc[a:b]
+        c = np.cumsum(L, axis=0)
+        s = np.arange(k, n - k + 1)  # observations before the split
+        before = c[s - 1] / s[:, None]
+        after = (c[-1] - c[s - 1]) / (n - s)[:, None]
+        d = np.linalg.norm(before - after, axis=1)
+        j = int(np.argmax(d))
+        i = col[int(tid[a])]
+        steps[i] = float(d[j])
+        when[i] = int(fr[a + s[j]])
+    return steps, when
+
+
+def split_articulated(traj: Trajectories, labels: np.ndarray, part: "Part", base: ClusterMotion, new_cluster: int,
+                      cfg: VisionConfig, rng: np.random.Generator,
+                      timestamps: np.ndarray | None = None) -> "tuple[Part, Part] | None":
+    """A sub-body hidden in a part: trajectories whose body coordinates all step at one time.
+
+    A backrest that reclines once and otherwise turns with its seat stays in the seat's cluster:
+    the pair distances between the two differ only before (or after) the recline, a small share
+    of the frames, and their deviation over the whole video stays within tolerance. Under the
+    part's motion (posed mostly by the seat) each backrest point shows a persistent step of its
+    body coordinates (:func:`step_changes`), and all of them step at the same time.
+
+    1. Candidates: members whose step exceeds their explain tolerance (1 cm + 3σ(z)); the seed:
+       the candidates whose steps fall in the densest window of 2·``min_track_frames`` frames
+       (≥ ``min_inliers``); the seed is posed, and a candidate that does not step under the
+       seed's motion joins it. The group needs ``min_cluster_size`` trajectories (not
+       ``min_part_trajectories``: the common step is evidence a cluster of that size lacks).
+    2. The group and the rest are posed again and must both be parts (:func:`candidate_part`).
+    3. The group must articulate on the rest: its relative pose moves (≥ ``min_motion`` or
+       ``min_rotation``) along a 1-DOF joint (:func:`joint_ratio` ≤ ``max_joint_ratio``), is
+       seen at rest for ``min_track_frames`` frames before and after the change, and the rest
+       holds still meanwhile (it moves < ``min_motion`` and turns < ``min_rotation`` between
+       20 % and 80 % of the change): one joint at a time, as demonstrators actuate them. A pose
+       track's drift while the whole part moves (a door's features at a grazing angle) is not an
+       articulation.
+
+    Returns (rest, group) — the rest keeps the part's cluster id, the group gets
+    ``new_cluster`` (``labels`` updated in place) — or None."""
+    from kinograph.vision.refine import explain_tolerance
+
+    k = cfg.min_track_frames
+    members = np.flatnonzero(labels == part.cluster)
+    if len(members) < cfg.min_part_trajectories + cfg.min_cluster_size:
+        return None
+    m = _track_motion(part)
+    Rw = base.R @ m.R
+    tw = np.einsum("nij,nj->ni", base.R, m.t) + base.t
+    world = ClusterMotion(Rw, tw, m.valid & base.valid, m.n_inliers, m.rms, m.centroid, m.n_tracks, m.inlier_fraction)
+    step, when = step_changes(traj, world, members, k)
+    tol = explain_tolerance(traj, members, cfg)
+    cand = np.flatnonzero(step > tol)
+    if len(cand) < cfg.min_inliers:
+        return None
+    w = when[cand]
+    W = 2 * k
+    count = np.array([np.sum((w >= f) & (w < f + W)) for f in w])
+    f0 = int(w[int(np.argmax(count))])
+    seed = cand[(w >= f0) & (w < f0 + W)]
+    if len(seed) < cfg.min_inliers:
+        return None
+    # grow the seed: a member that steps under the part's motion but not under the seed's
+    member = np.zeros(traj.n_tracks, dtype=bool)
+    member[members[seed]] = True
+    ms = estimate_motion(traj, member, cfg, rng)
+    s_sub, _ = step_changes(traj, ms, members, k)
+    join = (step > tol) & (s_sub < tol)
+    join[seed] = True
+    group = members[join]
+    if len(group) < cfg.min_cluster_size:
+        return None
+    out = []
+    # the group's common step is evidence that a cluster of its size does not otherwise have
+    small = replace(cfg, min_part_trajectories=cfg.min_cluster_size)
+    for ids, nm, c_cfg in ((np.setdiff1d(members, group), part.name, cfg), (group, part.name + "-sub", small)):
+        member = np.zeros(traj.n_tracks, dtype=bool)
+        member[ids] = True
+        mo, kept = estimate_motion_trimmed(traj, member, cfg, rng)
+        c, _ = candidate_part(part.cluster, mo, base, c_cfg, traj.n_frames, timestamps, nm)
+        if c is None:
+            return None
+        out.append((c, member & kept))
+    (rest, rest_m), (sub, sub_m) = out
+    rel = sub.track.relative_to(rest.track)
+    both = np.flatnonzero(rel.valid)
+    if len(both) < cfg.min_track_frames:
+        return None
+    disp = np.linalg.norm(rel.positions[both] - rel.positions[both[0]], axis=1)
+    ang = se3.quat_angle(rel.orientations[both], np.broadcast_to(rel.orientations[both[0]], (len(both), 4)))
+    if np.percentile(disp, 95) < cfg.min_motion and np.percentile(ang, 95) < cfg.min_rotation:
+        return None
+    # one joint at a time: the rest holds still while the group articulates on it (a pose
+    # track's drift while the whole part moves is not an articulation)
+    change = median_filter(np.maximum(disp / cfg.min_motion, ang / cfg.min_rotation), 5)
+    top = float(change.max())
+    ia, ib = int(np.argmax(change >= 0.2 * top)), int(np.argmax(change >= 0.8 * top))
+    if ia < k or ib > len(both) - 1 - k:  # seen at rest on both sides of the articulation
+        return None
+    a, b = both[ia], both[ib]
+    tr = rest.track
+    if not (tr.valid[a] and tr.valid[b]):
+        return None
+    moved = float(np.linalg.norm(tr.positions[b] - tr.positions[a])) / cfg.min_motion
+    turned = float(se3.quat_angle(tr.orientations[b][None], tr.orientations[a][None])[0]) / cfg.min_rotation
+    if max(moved, turned) >= 1.0:
+        return None
+    if joint_ratio(sub, [rest], include_world=False) > cfg.max_joint_ratio:
+        return None
+    labels[labels == part.cluster] = -1
+    labels[rest_m] = part.cluster
+    labels[sub_m] = new_cluster
+    return rest, replace(sub, cluster=new_cluster)
 
 
 def _joint_trim(traj: Trajectories, members: np.ndarray, part: "Part", base: ClusterMotion,
@@ -572,6 +715,13 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
                 rejected.append(Rejected(p.cluster, "moving when first and last seen (hand/arm)",
                                          p.n_trajectories, p.frames_seen, {"entry_speed": a, "exit_speed": b}))
     parts = [p for p in parts if p.name not in drop]
+    # a sub-body that articulated once inside a part (a backrest reclined on its seat)
+    if cfg.split_articulated and parts:
+        out = []
+        for p in parts:
+            sp = split_articulated(traj, labels, p, base, int(labels.max()) + 1, cfg, rng, timestamps)
+            out.extend(sp if sp is not None else [p])
+        parts = out
     # a part seen as a line of features parallel to its rotation axis: the rotation is not
     # observable (the pose fit holds it near the previous frame's), the positions carry it
     if cfg.line_width > 0:

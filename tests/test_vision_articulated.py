@@ -1,0 +1,117 @@
+"""A sub-body hidden inside a part: an office chair's backrest that reclines once, then turns with
+its seat, stays in the seat's cluster (its pair distances to the seat differ only before the
+recline). ``split_articulated`` finds it by the common step of its body coordinates and keeps it
+only when it articulates on a rest that holds still meanwhile."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from kinograph.kinematics import se3
+from kinograph.vision.config import VisionConfig
+from kinograph.vision.pipeline import candidate_part, split_articulated, step_changes
+from kinograph.vision.poses import ClusterMotion, estimate_motion
+from kinograph.vision.tracking import Trajectories
+
+T = 150
+SWIVEL_AXIS = np.array([0.0, 1.0, 0.0])  # the camera's y axis (vertical), through SWIVEL_AT
+SWIVEL_AT = np.array([0.0, 0.0, 2.0])
+RECLINE_AXIS = np.array([1.0, 0.0, 0.0])  # horizontal, through the backrest's pivot
+PIVOT = np.array([0.0, 0.15, 2.2])
+
+
+def _ramp(a: int, b: int, total: float) -> np.ndarray:
+    return total * np.clip((np.arange(T) - a) / (b - a), 0.0, 1.0)
+
+
+def _rotation_about(axis, point, angles):
+    q = se3.axis_angle_quat(axis, angles)
+    R = se3.quat_to_matrix(q)
+    t = point - np.einsum("nij,j->ni", R, point)
+    return R, t
+
+
+def _scene(recline=(20, 35), swivel=(60, 100), recline_deg=15.0, seed=0):
+    """Trajectories of 40 seat and 8 backrest features (1 mm noise, seen in every frame), the
+    seat's and the backrest's ids."""
+    rng = np.random.default_rng(seed)
+    seat = SWIVEL_AT + np.c_[rng.uniform(-0.25, 0.25, 40), np.full(40, 0.3), rng.uniform(-0.25, 0.25, 40)]
+    back = np.c_[rng.uniform(-0.2, 0.2, 8), rng.uniform(-0.45, -0.1, 8), np.full(8, 2.2)]
+    Rs, ts = _rotation_about(SWIVEL_AXIS, SWIVEL_AT, _ramp(*swivel, np.radians(40.0)))
+    Rr, tr = _rotation_about(RECLINE_AXIS, PIVOT, _ramp(*recline, np.radians(recline_deg)))
+    xs = np.einsum("nij,kj->nki", Rs, seat) + ts[:, None]
+    xb_local = np.einsum("nij,kj->nki", Rr, back) + tr[:, None]  # reclined, in the seat's frame
+    xb = np.einsum("nij,nkj->nki", Rs, xb_local) + ts[:, None]
+    X = np.concatenate([xs, xb], axis=1) + rng.normal(0, 0.001, (T, 48, 3))
+    frame = np.repeat(np.arange(T, dtype=np.int32), 48)
+    track = np.tile(np.arange(48, dtype=np.int32), T)
+    xyz = X.reshape(-1, 3).astype(np.float32)
+    uv = (525.0 * xyz[:, :2] / xyz[:, 2:] + [320.0, 240.0]).astype(np.float32)
+    return Trajectories(frame, track, xyz, uv, T, 48), np.arange(40), np.arange(40, 48)
+
+
+def _merged_part(traj: Trajectories, cfg: VisionConfig):
+    """The situation the pipeline leaves: one part whose cluster holds seat and backrest, posed
+    by the majority (the seat); the static background is the identity."""
+    n = traj.n_frames
+    base = ClusterMotion(np.tile(np.eye(3), (n, 1, 1)), np.zeros((n, 3)), np.ones(n, bool), np.zeros(n, np.int64),
+                         np.zeros(n), np.zeros(3), 0, 1.0)
+    member = np.ones(traj.n_tracks, bool)
+    m = estimate_motion(traj, member, cfg, np.random.default_rng(0))
+    part, why = candidate_part(1, m, base, cfg, n, np.arange(n) / 30.0, "part1")
+    assert part is not None, why
+    return part, base, np.ones(traj.n_tracks, np.int64)
+
+
+def _world(part, base):
+    from kinograph.vision.pipeline import _track_motion
+
+    m = _track_motion(part)
+    R = base.R @ m.R
+    t = np.einsum("nij,nj->ni", base.R, m.t) + base.t
+    return R, t, m.valid & base.valid, m.n_inliers, m.rms, m.centroid, m.n_tracks, m.inlier_fraction
+
+
+def test_backrest_points_step_together_under_the_seats_motion():
+    cfg = VisionConfig()
+    traj, seat, back = _scene()
+    part, base, labels = _merged_part(traj, cfg)
+    step, when = step_changes(traj, ClusterMotion(*_world(part, base)), np.arange(48), cfg.min_track_frames)
+    assert np.all(step[back] > 0.04) and np.median(step[seat]) < 0.005
+    assert np.all(np.abs(when[back] - 27) <= 8)  # the recline: frames 20-35
+
+
+def test_a_backrest_that_reclined_while_the_seat_held_still_is_split_off():
+    cfg = VisionConfig()
+    traj, seat, back = _scene()
+    part, base, labels = _merged_part(traj, cfg)
+    out = split_articulated(traj, labels, part, base, 2, cfg, np.random.default_rng(0))
+    assert out is not None
+    rest, sub = out
+    assert sub.cluster == 2 and rest.cluster == 1
+    assert set(np.flatnonzero(labels == 2)) == set(back)
+    assert set(np.flatnonzero(labels == 1)) <= set(seat)
+    # the backrest's track relative to the seat shows the 15° recline
+    rel = sub.track.relative_to(rest.track)
+    v = np.flatnonzero(rel.valid)
+    turned = se3.quat_angle(rel.orientations[v[-1]][None], rel.orientations[v[0]][None])[0]
+    assert abs(np.degrees(turned) - 15.0) < 2.0
+
+
+def test_no_split_without_a_step_or_while_the_rest_moves():
+    cfg = VisionConfig()
+    # one rigid body: nothing steps
+    traj, _, _ = _scene(recline_deg=0.0)
+    part, base, labels = _merged_part(traj, cfg)
+    assert split_articulated(traj, labels.copy(), part, base, 2, cfg, np.random.default_rng(0)) is None
+    # the backrest reclines while the seat swivels: not one joint at a time
+    traj, _, _ = _scene(recline=(65, 95))
+    part, base, labels = _merged_part(traj, cfg)
+    before = labels.copy()
+    assert split_articulated(traj, labels, part, base, 2, cfg, np.random.default_rng(0)) is None
+    assert np.array_equal(labels, before)
+    # the recline at the very end: never seen at rest afterwards
+    traj, _, _ = _scene(recline=(140, 149))
+    part, base, labels = _merged_part(traj, cfg)
+    assert split_articulated(traj, labels, part, base, 2, cfg, np.random.default_rng(0)) is None
+
