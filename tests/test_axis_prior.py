@@ -63,7 +63,7 @@ def test_held_variants_pay_fewer_parameters():
     par = fit_model(track, "revolute", FitConfig(up=tuple(truth.axis)))
     free = fit_model(track, "revolute", FitConfig())
     assert par.params["axis_variant"] == "parallel" and free.params["axis_variant"] == "free"
-    assert (free.k, par.k) == (9, 7)
+    assert (free.k, par.k) == (11, 9)  # 9 and 7, plus the rest-at-limits prior's two weights
     assert angle_deg(par.axis, truth.axis) < 1e-9  # held exactly
 
 

@@ -7,6 +7,7 @@ from hypothesis import strategies as st
 
 from kinograph.kinematics import FitConfig, fit_all, fit_model, se3
 from kinograph.kinematics.synthetic import make_track
+from kinograph.types import PoseTrack
 
 CFG = FitConfig(sigma_pos=0.005, sigma_rot=0.02)  # the synthetic sensor's noise
 SEEDS = range(20)
@@ -83,7 +84,11 @@ def test_parameters_and_prediction():
     p, q = m.predict(m.q)
     assert np.median(np.linalg.norm(p - track.positions, axis=1)) < 0.005
     assert np.median(se3.quat_angle(q, track.orientations)) < 0.03
-    assert m.k == 9 and fit_model(track, "prismatic").k == 7 and fit_model(track, "rigid").k == 6
+    # 6 + axis direction (2) + a point on it (2) − … as counted by the model; the rest-at-limits
+    # latent prior adds its two free weights to the moving models
+    assert m.k == 11 and fit_model(track, "prismatic").k == 9 and fit_model(track, "rigid").k == 6
+    plain = FitConfig(rest_at_limits=False)
+    assert fit_model(track, "revolute", plain).k == 9 and fit_model(track, "prismatic", plain).k == 7
     assert np.isclose(m.bic, -2 * m.log_likelihood + m.k * np.log(m.n))
 
 
@@ -126,3 +131,22 @@ def test_motionless_track_is_rigid_when_noise_is_below_sigma(noise, full_pose):
         track, _ = make_track("rigid", 100, rng=np.random.default_rng(seed), noise_pos=noise, noise_rot=0.02,
                               full_pose=full_pose)
         assert fit_all(track, FitConfig()).best.type == "rigid", seed
+
+
+def test_a_joint_that_moves_briefly_and_rests_at_its_limit_is_not_rigid():
+    """A backrest reclined in 5 of 40 poses and then held (each pose measured anew while its seat
+    swivels): under a latent q uniform over the range every resting pose pays for a motion it is
+    not making, and rigid-plus-outliers wins; with the joint at rest at its limits, revolute."""
+    rng = np.random.default_rng(0)
+    ang = np.r_[np.zeros(1), np.linspace(0.05, 0.25, 5), np.full(34, 0.26)]
+    n = len(ang)
+    pivot, c = np.array([0.0, 0.15, 2.2]), np.array([0.0, -0.1, 2.2])
+    q = se3.axis_angle_quat(np.array([1.0, 0.0, 0.0]), ang)
+    p = pivot + se3.rotate(q, np.broadcast_to(c - pivot, (n, 3))) + rng.normal(0, 0.002, (n, 3))
+    q = se3.quat_multiply(q, se3.axis_angle_quat(se3.normalize(rng.normal(size=(n, 3))), rng.normal(0, 0.01, n)))
+    track = PoseTrack(p, q, np.arange(n) / 30.0)
+    sel = fit_all(track, FitConfig(thin=False))
+    assert sel.best.type == "revolute"
+    w_transit, w_lo, w_hi = sel.best.params["rest_weights"]
+    assert w_hi > 0.7 and w_transit < 0.3  # mostly at rest at the far end of the range
+    assert fit_all(track, FitConfig(thin=False, rest_at_limits=False)).best.type == "rigid"

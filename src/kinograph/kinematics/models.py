@@ -12,7 +12,10 @@ frame of its parent) in three steps:
    (Levenberg–Marquardt with IRLS weights of the ``soft_l1`` loss) for revolute; alternated with the E-step below.
 3. **Likelihood.** Each observation's residual (position error, and the rotation vector of the orientation
    error for full-pose tracks) is scored under a mixture of a Gaussian inlier model (σ_pos, σ_rot) and a
-   uniform outlier model; the outlier ratio γ is estimated by EM. BIC = −2 log L + k log n.
+   uniform outlier model; the outlier ratio γ is estimated by EM. BIC = −2 log L + k log n. A 1-DOF
+   model pays for the configuration it needs: its latent q is at rest at either end of the observed
+   range or in transit (uniform over it), the three weights by EM (``FitConfig.rest_at_limits``;
+   :func:`_rest_mixture`, :meth:`_Model.latent`).
 
 The per-pose configuration q (metres or radians) is the model's inverse kinematics of each observation;
 q = 0 at the first valid pose and the axis sign is chosen so that the motion is mostly towards q > 0.
@@ -63,6 +66,7 @@ class FitConfig:
     em_iterations: int = 30
     thin: bool = True  # drop poses that repeat the previous kept pose (pauses) before fitting
     up: tuple[float, float, float] | None = None  # the scene's vertical in the track's frame (held axes)
+    rest_at_limits: bool = True  # latent configuration: at rest at an end of the range, or in transit
     seed: int = 0
 
 
@@ -343,7 +347,8 @@ class _Model:
     def latent(self, prm, q, inlier, sp, sr, has_rot):
         """Configuration range and speed: (q_lo, q_hi, speed); (0, 0, None) without a configuration.
 
-        p(x | M) = ∫ N(x; f(q), Σ) U(q; [q_lo, q_hi]) dq: a 1-DOF model does not get the projection
+        p(x | M) = ∫ N(x; f(q), Σ) U(q; [q_lo, q_hi]) dq (with ``FitConfig.rest_at_limits`` the
+        prior on q also has point masses at q_lo and q_hi, :func:`_rest_mixture`): a 1-DOF model does not get the projection
         along its own motion for free — it pays for the range it needs. :meth:`score` evaluates the
         integral exactly along the motion (the normal CDF between the range's ends,
         :func:`_log_ndtr_diff`): ≈ √(2π) / (|J|_Σ Δq) inside a long range, a Gaussian about the range
@@ -370,31 +375,71 @@ class _Model:
         ang = se3.angle_between_quats(Qh, Q)
         return q, d2p, ang * ang / (sr * sr)
 
-    def score(self, prm, P, Q, inlier, sp, sr, has_rot, residuals=None, span=None):
+    def score(self, prm, P, Q, inlier, sp, sr, has_rot, residuals=None, span=None, rest=False):
         """(q, d2p, d2r, log-inlier-density, span) for every observation, with the joint range applied:
-        the density along the motion is the exact marginal over q uniform on [lo, hi] (a pose beyond
-        the range falls off as a Gaussian tail from the range's end: joint limits); the returned d2p
-        adds that distance beyond the end (for the reported position error).
-        ``residuals`` = a precomputed ``sq_residuals`` result; ``span`` = (lo, hi) to reuse."""
+        the density along the motion is the exact marginal over the latent q on [lo, hi] (a pose
+        beyond the range falls off as a Gaussian tail from the range's end: joint limits); the
+        returned d2p adds that distance beyond the end (for the reported position error).
+        With ``rest`` the latent q is a mixture: at rest at either end of the range or uniform
+        over it (:func:`_rest_mixture`); span = (lo, hi, the mixture's weights).
+        ``residuals`` = a precomputed ``sq_residuals`` result; ``span`` = (lo, hi[, weights]) to reuse."""
         q, d2p, d2r = residuals if residuals is not None else self.sq_residuals(prm, P, Q, sp, sr)
         d2p = np.nan_to_num(d2p, nan=1e12)
         d2r = np.nan_to_num(d2r, nan=1e12)
         v = self.speed(prm, sp, sr, has_rot)
         if span is None:
             span = self.latent(prm, q, inlier, sp, sr, has_rot)[:2]
-        lo, hi = span
+        lo, hi = span[:2]
+        weights = span[2] if len(span) > 2 else None
         ll = _inlier_logpdf(d2p, d2r, sp, sr, has_rot)
         if v is None:
-            return q, d2p, d2r, ll, span
+            return q, d2p, d2r, ll, (lo, hi, weights)
         qq = np.unwrap(q) if self.name == "revolute" else q
-        # along the motion: the residuals above are at the projection q̂; the latent q is uniform
-        # over [lo, hi], so in noise units s = v q the density of s(q̂) is (Φ(s_hi − s) − Φ(s_lo − s)) / L
+        # along the motion: the residuals above are at the projection q̂; for q uniform over
+        # [lo, hi], in noise units s = v q the density of s(q̂) is (Φ(s_hi − s) − Φ(s_lo − s)) / L
         # (L = v Δq) — ≈ 1 / L inside a long range, a Gaussian about the range for a short one
         # (so a motionless track gains nothing from projecting its noise onto the axis)
         L = max(v * (hi - lo), 1e-12)
-        ll = ll + 0.5 * np.log(2 * np.pi) + _log_ndtr_diff((hi - qq) * v, (lo - qq) * v) - np.log(L)
+        along = _log_ndtr_diff((hi - qq) * v, (lo - qq) * v) - np.log(L)
+        if rest:
+            along, weights = _rest_mixture(along, (qq - lo) * v, (qq - hi) * v, inlier, weights)
+        ll = ll + 0.5 * np.log(2 * np.pi) + along
         beyond = np.maximum(0.0, np.maximum(qq - hi, lo - qq)) * v
-        return q, d2p + beyond * beyond, d2r, ll, span
+        return q, d2p + beyond * beyond, d2r, ll, (lo, hi, weights)
+
+
+def _rest_mixture(uniform: np.ndarray, s_lo: np.ndarray, s_hi: np.ndarray, inlier: np.ndarray | None,
+                  weights: np.ndarray | None, iterations: int = 15) -> tuple[np.ndarray, np.ndarray]:
+    """Log density along the motion (noise units) when the joint rests at its limits.
+
+    A demonstrated joint mostly rests at one end of its range (a door held open, a backrest that
+    reclined once and then stays reclined) and moves in between for a few frames. Under a latent q
+    uniform over the range every resting pose pays −log L for a motion it is not making, so a
+    motion seen in a handful of frames loses to rigid plus outliers. The latent prior here is
+    p(q) = w_u U(lo, hi) + w_lo δ(lo) + w_hi δ(hi): a pose at rest at an end scores the Gaussian of
+    its distance s to that end, one in transit the uniform term. The weights (two free ones,
+    counted in k) are estimated by EM over the inliers (``weights`` given: reused); w_u ≥ 2 % keeps
+    the range a range. ``uniform`` = log of the uniform term, s_lo / s_hi = signed distances to the
+    ends in noise units. Returns (log density, weights)."""
+    comp = np.stack([uniform, -0.5 * s_lo * s_lo - _HALF_LOG_2PI, -0.5 * s_hi * s_hi - _HALF_LOG_2PI])
+    if weights is None:
+        sel = slice(None) if inlier is None or inlier.sum() < 2 else inlier
+        weights = np.array([0.5, 0.25, 0.25])
+        for _ in range(iterations):
+            a = np.log(weights)[:, None] + comp[:, sel]
+            r = np.exp(a - np.logaddexp.reduce(a, axis=0))
+            w = r.mean(axis=1)
+            w[0] = max(w[0], 0.02)
+            w = np.maximum(w, 1e-9)
+            w = w / w.sum()
+            done = np.abs(w - weights).max() < 1e-4
+            weights = w
+            if done:
+                break
+    return np.logaddexp.reduce(np.log(weights)[:, None] + comp, axis=0), weights
+
+
+_HALF_LOG_2PI = 0.5 * float(np.log(2 * np.pi))
 
 
 def _log_ndtr_diff(b: np.ndarray, a: np.ndarray) -> np.ndarray:
@@ -811,14 +856,16 @@ def _fit(track: PoseTrack, t: PoseTrack, type: str, model: "_Model", config: Fit
     prm = _take(hyp, int(np.argmin(score)))
 
     # 2-3. alternate refinement and the EM outlier estimate
-    *_, ll_in, span = model.score(prm, P, Q, np.ones(n, bool), sp, sr, has_rot)
+    rest = config.rest_at_limits
+    *_, ll_in, span = model.score(prm, P, Q, np.ones(n, bool), sp, sr, has_rot, rest=rest)
     _, w, _ = _em(ll_in, ll_out, config.em_iterations)
     for _ in range(config.refine_rounds):
         prm = model.refine(prm, P, Q, w, sp, sr, config)
-        q, d2p, d2r, ll_in, span = model.score(prm, P, Q, w > 0.5, sp, sr, has_rot)
+        q, d2p, d2r, ll_in, span = model.score(prm, P, Q, w > 0.5, sp, sr, has_rot, rest=rest)
         logL, w, gamma = _em(ll_in, ll_out, config.em_iterations)
     prm, q, axis, origin, extras = model.finalize(prm, q, P, Q)
     lo, hi, _ = model.latent(prm, q, w > 0.5, sp, sr, has_rot)  # same span, re-zeroed q
+    rest_w = span[2]
 
     # configuration and inlier flags of every valid pose (not just the kept ones)
     res_all = model.sq_residuals(prm, P_all, Q_all, sp, sr)
@@ -826,14 +873,15 @@ def _fit(track: PoseTrack, t: PoseTrack, type: str, model: "_Model", config: Fit
     if type == "revolute":
         q_all = np.unwrap(q_all)
         q_all = q_all - q_all[0]
-    _, d2p_all, d2r_all, a_all, _ = model.score(
-        prm, P_all, Q_all, None, sp, sr, has_rot, residuals=(q_all, res_all[1], res_all[2]), span=(lo, hi)
+    _, d2p_all, d2r_all, a_all, span_all = model.score(
+        prm, P_all, Q_all, None, sp, sr, has_rot, residuals=(q_all, res_all[1], res_all[2]), span=(lo, hi),
+        rest=rest,  # the weights again (re-zeroing may have swapped the range's ends)
     )
     a_all = np.log1p(-gamma) + a_all
     post_all = np.exp(a_all - np.logaddexp(a_all, np.log(gamma) + ll_out))
     inl = post_all > 0.5
 
-    k = model.k(has_rot)
+    k = model.k(has_rot) + (2 if rest and rest_w is not None else 0)  # the mixture's two free weights
     bic = -2.0 * logL + k * np.log(n)
     ws = w / max(w.sum(), 1e-12)
     pos_err = float(ws @ (np.sqrt(d2p) * sp))
@@ -849,6 +897,8 @@ def _fit(track: PoseTrack, t: PoseTrack, type: str, model: "_Model", config: Fit
     params = dict(extras)
     params["axis_variant"] = model.variant
     params["_prm"] = prm
+    if span_all[2] is not None:  # share of the poses in transit / at rest at the range's lower / upper end
+        params["rest_weights"] = tuple(float(x) for x in span_all[2])
     return FitResult(
         type=type,
         axis=axis,
