@@ -1,7 +1,10 @@
-"""A sub-body hidden inside a part: an office chair's backrest that reclines once, then turns with
+"""Late part rules of the vision pipeline.
+
+A sub-body hidden inside a part: an office chair's backrest that reclines once, then turns with
 its seat, stays in the seat's cluster (its pair distances to the seat differ only before the
 recline). ``split_articulated`` finds it by the common step of its body coordinates and keeps it
-only when it articulates on a rest that holds still meanwhile."""
+only when it articulates on a rest that holds still meanwhile. And a "part" that moved only in
+noise is rejected when rigid is its best model relative to the static scene."""
 
 from __future__ import annotations
 
@@ -115,3 +118,28 @@ def test_no_split_without_a_step_or_while_the_rest_moves():
     part, base, labels = _merged_part(traj, cfg)
     assert split_articulated(traj, labels, part, base, 2, cfg, np.random.default_rng(0)) is None
 
+
+
+def _noise_part(rotate_deg: float, seed: int = 0):
+    from kinograph.types import PoseTrack
+    from kinograph.vision.pipeline import Part
+
+    rng = np.random.default_rng(seed)
+    n = 120
+    ang = np.radians(rotate_deg) * np.clip(np.linspace(-0.3, 1.3, n), 0, 1)
+    q = se3.axis_angle_quat(SWIVEL_AXIS, ang)
+    c = np.array([0.4, 0.0, 2.5])
+    p = SWIVEL_AT + se3.rotate(q, np.broadcast_to(c - SWIVEL_AT, (n, 3))) + rng.normal(0, 0.008, (n, 3))
+    q = se3.quat_multiply(q, se3.axis_angle_quat(se3.normalize(rng.normal(size=(n, 3))), rng.normal(0, 0.01, n)))
+    tr = PoseTrack(p, q, np.arange(n) / 30.0, None, "part1", "camera0")
+    d = np.linalg.norm(p - p[0], axis=1)
+    return Part("part1", 1, tr, 10, n, 0.003, float(np.percentile(d, 95)), float(np.radians(rotate_deg)))
+
+
+def test_a_part_that_moved_only_in_noise_is_rigid_to_the_scene():
+    from kinograph.vision.pipeline import rigid_to_scene
+
+    still = _noise_part(0.0)
+    assert still.motion > VisionConfig().min_motion  # passes the thresholds of candidate_part
+    assert rigid_to_scene(still)
+    assert not rigid_to_scene(_noise_part(30.0))  # a door that swung

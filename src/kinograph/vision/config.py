@@ -69,6 +69,8 @@ class VisionConfig:
       split_articulated: split off a sub-body whose trajectories all step at one time under the
                         part's motion and that articulates on the rest while it holds still (a
                         backrest reclined on its seat; pipeline.split_articulated).
+      reject_rigid:     reject a part whose BIC-best model relative to the static scene is rigid
+                        (pipeline.rigid_to_scene): it moved by more than min_motion only in noise.
       max_residual:     clusters whose median per-frame rigid-fit RMS exceeds it (m) are non-rigid
                         (the hand/arm) and rejected.
       min_attached_ratio, hand_radius (m), hand_rotation (rad): hand/arm rejection rules, see
@@ -144,6 +146,7 @@ class VisionConfig:
     max_joint_ratio: float = 6.0
     split_free_bodies: bool = True
     split_articulated: bool = True
+    reject_rigid: bool = True
     min_motion: float = 0.02
     min_rotation: float = 0.05
     max_residual: float = 0.012

@@ -6,7 +6,8 @@
       -> part motions relative to the background -> rejection (few, short-lived, static, non-rigid)
       -> merge_fragments (one part seen at two times) -> free bodies split (a hand mixed into a
          part) or rejected -> the hand rejected -> a sub-body that articulated once split off
-         (a backrest reclined on its seat) -> position-only parts (rotation unobservable)
+         (a backrest reclined on its seat) -> parts rigid to the static scene rejected
+         -> position-only parts (rotation unobservable)
       -> Perception (parts as PoseTracks in camera0)
 
 See docs/vision.md for the method and how the hand/arm is rejected.
@@ -256,6 +257,18 @@ def split_free_body(traj: Trajectories, labels: np.ndarray, part: "Part", base: 
     labels[labels == part.cluster] = -1
     labels[best[2]] = part.cluster
     return best[0], best[1]
+
+
+def rigid_to_scene(part: "Part") -> bool:
+    """Whether rigid is the BIC-best model of the part's track relative to the static scene
+    (default :class:`~kinograph.kinematics.models.FitConfig`: σ 1 cm / 0.05 rad, as the joint
+    fits use). A track no model can be fitted to is not judged (False)."""
+    from kinograph.kinematics.models import FitConfig, fit_all
+
+    try:
+        return fit_all(part.track, FitConfig()).best.type == "rigid"
+    except (KinographError, ValueError, np.linalg.LinAlgError):
+        return False
 
 
 def step_changes(traj: Trajectories, motion: ClusterMotion, members: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -722,6 +735,18 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
             sp = split_articulated(traj, labels, p, base, int(labels.max()) + 1, cfg, rng, timestamps)
             out.extend(sp if sp is not None else [p])
         parts = out
+    # a part must move relative to the static scene by model selection, not only by the
+    # thresholds of candidate_part: scattered far background points whose pose noise exceeds 2 cm,
+    # a bicycle wheel's few features on the hub
+    if cfg.reject_rigid:
+        keep = []
+        for p in parts:
+            if rigid_to_scene(p):
+                rejected.append(Rejected(p.cluster, "static: rigid is its best model relative to the static scene",
+                                         p.n_trajectories, p.frames_seen, {"motion_m": p.motion, "rotation_rad": p.rotation}))
+            else:
+                keep.append(p)
+        parts = keep
     # a part seen as a line of features parallel to its rotation axis: the rotation is not
     # observable (the pose fit holds it near the previous frame's), the positions carry it
     if cfg.line_width > 0:
