@@ -143,3 +143,36 @@ def test_a_part_that_moved_only_in_noise_is_rigid_to_the_scene():
     assert still.motion > VisionConfig().min_motion  # passes the thresholds of candidate_part
     assert rigid_to_scene(still)
     assert not rigid_to_scene(_noise_part(30.0))  # a door that swung
+
+
+def _body_part(name: str, R: np.ndarray, t: np.ndarray, ref: np.ndarray, seen: np.ndarray, n_traj: int):
+    from kinograph.types import PoseTrack
+    from kinograph.vision.pipeline import Part
+
+    rng = np.random.default_rng(len(name))
+    p = np.einsum("nij,j->ni", R, ref) + t + rng.normal(0, 0.001, (T, 3))
+    q = se3.matrix_to_quat(R)
+    tr = PoseTrack(p, q, np.arange(T) / 30.0, seen, name, "camera0")
+    return Part(name, 1, tr, n_traj, int(seen.sum()), 0.002, 0.3, 0.3)
+
+
+def test_a_seat_under_a_reclining_backrest_is_not_a_hand_that_holds_it():
+    """During the backrest's motion (the recline, then the swivel with the seat) the seat stays
+    within 15 cm of it and turns 15° relative to it — what the hand rule looks for; a seat is seen
+    as long as its backrest and a 1-DOF joint explains it, a hand is seen only while it holds."""
+    from kinograph.vision.pipeline import _track_motion, holds
+
+    cfg = VisionConfig()
+    Rs, ts = _rotation_about(SWIVEL_AXIS, SWIVEL_AT, _ramp(60, 100, np.radians(40.0)))
+    Rr, tr = _rotation_about(RECLINE_AXIS, PIVOT, _ramp(20, 35, np.radians(15.0)))
+    Rb, tb = Rs @ Rr, np.einsum("nij,nj->ni", Rs, tr) + ts
+    all_frames = np.ones(T, bool)
+    back = _body_part("part1", Rb, tb, np.array([0.0, -0.3, 2.2]), all_frames, 20)
+    seat = _body_part("part2", Rs, ts, SWIVEL_AT + [0.0, 0.3, 0.0], all_frames, 15)
+    assert holds(seat, back, _track_motion(seat), _track_motion(back), cfg) is None
+    # the same motion seen only while the backrest moves: a hand
+    brief = np.zeros(T, bool)
+    brief[15:105] = True
+    hand = _body_part("part2", Rs, ts, SWIVEL_AT + [0.0, 0.3, 0.0], brief, 15)
+    held = holds(hand, back, _track_motion(hand), _track_motion(back), cfg)
+    assert held is not None and held[1] > cfg.hand_rotation

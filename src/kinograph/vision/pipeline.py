@@ -534,6 +534,23 @@ def end_speeds(track: PoseTrack, k: int = 5, lever: float = 0.2, fps: float = 30
     return speed(v[0], v[k]), speed(v[-1 - k], v[-1])
 
 
+def holds(p: "Part", p2: "Part", mp: ClusterMotion, mp2: ClusterMotion, cfg: VisionConfig) -> tuple[float, float] | None:
+    """Whether part ``p`` follows part ``p2`` loosely during ``p2``'s motion as a hand that holds
+    and moves it: seen in ≥ 60 % of p2's moving frames, within ``hand_radius`` of it
+    (:func:`follower_spread`) and turning more than ``hand_rotation`` relative to it. A part
+    jointed to p2 (a seat under the backrest that reclined on it) does the same, but is seen for
+    as long as p2 (≥ 80 % of its frames) and a 1-DOF joint explains it; a hand is seen only while
+    it manipulates. Returns (spread m, rotation rad) when it holds, else None. ``mp``/``mp2``:
+    the parts' motions (:func:`_track_motion`)."""
+    mv2 = moving_frames(mp2)
+    spread, rot, n = follower_spread(mp, mp2)
+    if not (n >= max(5, 0.6 * int(mv2.sum())) and spread < cfg.hand_radius and rot > cfg.hand_rotation):
+        return None
+    if p.frames_seen >= 0.8 * p2.frames_seen and _jointed_to(p, p2, cfg):
+        return None
+    return spread, rot
+
+
 def follower_spread(h: ClusterMotion, p: ClusterMotion) -> tuple[float, float, int]:
     """How loosely cluster ``h`` follows part ``p`` while ``p`` moves: the 90th percentile of
     the distance of h's reference point (expressed in p's moving frame) from its median (m),
@@ -707,9 +724,9 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
         for p2 in parts:
             if p2.name == p.name or p2.name in drop or p.n_trajectories > p2.n_trajectories:
                 continue
-            mv2 = moving_frames(pm[p2.name])
-            spread, rot, n = follower_spread(pm[p.name], pm[p2.name])
-            if n >= max(5, 0.6 * int(mv2.sum())) and spread < cfg.hand_radius and rot > cfg.hand_rotation:
+            hold = holds(p, p2, pm[p.name], pm[p2.name], cfg)
+            if hold is not None:
+                spread, rot = hold
                 drop.add(p.name)
                 rejected.append(Rejected(p.cluster, f"follows cluster {p2.cluster} loosely while it moves (hand)",
                                          p.n_trajectories, p.frames_seen, {"follow_spread_m": spread, "follow_rotation_rad": rot}))
