@@ -153,9 +153,12 @@ def pose_jitter(track: PoseTrack) -> float:
 
 
 def _jointed_to(part: "Part", other: "Part", cfg: VisionConfig) -> bool:
-    """Whether a 1-DOF joint to ``other`` explains ``part`` to about its pose noise (a backrest that
-    reclines on a seat it otherwise moves with), as opposed to a hand that grasps and lets go."""
-    if cfg.max_joint_ratio <= 0:
+    """Whether ``part`` is an object part articulated on ``other`` rather than a hand that grasps
+    it and lets go: seen for about as long as ``other`` (≥ 80 % of its frames: a part attached to
+    another is in view whenever that one is, a hand only while it manipulates), and a 1-DOF joint
+    to ``other`` explains it to about its pose noise (a backrest that reclines on a seat it
+    otherwise moves with)."""
+    if cfg.max_joint_ratio <= 0 or part.frames_seen < 0.8 * other.frames_seen:
         return False
     return joint_ratio(part, [other], include_world=False) <= cfg.max_joint_ratio
 
@@ -540,13 +543,13 @@ def holds(p: "Part", p2: "Part", mp: ClusterMotion, mp2: ClusterMotion, cfg: Vis
     (:func:`follower_spread`) and turning more than ``hand_rotation`` relative to it. A part
     jointed to p2 (a seat under the backrest that reclined on it) does the same, but is seen for
     as long as p2 (≥ 80 % of its frames) and a 1-DOF joint explains it; a hand is seen only while
-    it manipulates. Returns (spread m, rotation rad) when it holds, else None. ``mp``/``mp2``:
+    it manipulates (:func:`_jointed_to`). Returns (spread m, rotation rad) when it holds, else None. ``mp``/``mp2``:
     the parts' motions (:func:`_track_motion`)."""
     mv2 = moving_frames(mp2)
     spread, rot, n = follower_spread(mp, mp2)
     if not (n >= max(5, 0.6 * int(mv2.sum())) and spread < cfg.hand_radius and rot > cfg.hand_rotation):
         return None
-    if p.frames_seen >= 0.8 * p2.frames_seen and _jointed_to(p, p2, cfg):
+    if _jointed_to(p, p2, cfg):
         return None
     return spread, rot
 
