@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kinograph.errors import KinographError
 from kinograph.vision.config import VisionConfig
 
 
@@ -187,7 +188,12 @@ def _sway_one(args) -> dict:
     for key, vis in (("rule", VisionConfig()), ("off", VisionConfig(slide_isotropy=0.0))):
         opts = LearnOptions()
         opts = replace(opts, vision=vis)
-        r = learn(demo, demo.captions[0] if demo.captions else None, opts)
+        try:
+            r = learn(demo, demo.captions[0] if demo.captions else None, opts)
+        except KinographError:  # no moving part found: nothing learned, every joint missed
+            n_star = demo.groundtruth.n_parts
+            out[key] = {"n_v": 0, "joints_right": 0, "joints": n_star, "n_star": n_star}
+            continue
         cmp = compare(r.graph, r.perception, demo.groundtruth)
         right = sum(1 for c in cmp if c.learned_type == c.truth_type and c.axis_error_deg is not None and c.axis_error_deg <= 5.0)
         out[key] = {"n_v": r.perception.n_parts, "joints_right": right, "joints": len(cmp),
