@@ -12,7 +12,7 @@ import numpy as np
 
 from kinograph.kinematics import se3
 from kinograph.vision.config import VisionConfig
-from kinograph.vision.pipeline import candidate_part, split_articulated, step_changes
+from kinograph.vision.pipeline import _camera_motion, candidate_part, split_articulated, step_changes
 from kinograph.vision.poses import ClusterMotion, estimate_motion
 from kinograph.vision.tracking import Trajectories
 
@@ -66,20 +66,11 @@ def _merged_part(traj: Trajectories, cfg: VisionConfig):
     return part, base, np.ones(traj.n_tracks, np.int64)
 
 
-def _world(part, base):
-    from kinograph.vision.pipeline import _track_motion
-
-    m = _track_motion(part)
-    R = base.R @ m.R
-    t = np.einsum("nij,nj->ni", base.R, m.t) + base.t
-    return R, t, m.valid & base.valid, m.n_inliers, m.rms, m.centroid, m.n_tracks, m.inlier_fraction
-
-
 def test_backrest_points_step_together_under_the_seats_motion():
     cfg = VisionConfig()
     traj, seat, back = _scene()
     part, base, labels = _merged_part(traj, cfg)
-    step, when = step_changes(traj, ClusterMotion(*_world(part, base)), np.arange(48), cfg.min_track_frames)
+    step, when = step_changes(traj, _camera_motion(part, base), np.arange(48), cfg.min_track_frames)
     assert np.all(step[back] > 0.04) and np.median(step[seat]) < 0.005
     assert np.all(np.abs(when[back] - 27) <= 8)  # the recline: frames 20-35
 

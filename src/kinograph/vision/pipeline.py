@@ -21,7 +21,6 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from scipy.ndimage import median_filter
 
 from kinograph.errors import KinographError
 from kinograph.kinematics import se3
@@ -135,6 +134,15 @@ def _track_motion(part: "Part") -> ClusterMotion:
     t = np.where(v[:, None], tr.positions - np.einsum("nij,j->ni", R, c), 0.0)
     n = len(v)
     return ClusterMotion(R, t, v, np.zeros(n, np.int64), np.full(n, part.rms), c, part.n_trajectories, 1.0, part.points)
+
+
+def _camera_motion(part: "Part", base: ClusterMotion) -> ClusterMotion:
+    """A part's motion in the camera frame of each image: its track (relative to the background)
+    composed with the background's motion; valid where both are."""
+    m = _track_motion(part)
+    R = base.R @ m.R
+    t = np.einsum("nij,nj->ni", base.R, m.t) + base.t
+    return ClusterMotion(R, t, m.valid & base.valid, m.n_inliers, m.rms, m.centroid, m.n_tracks, m.inlier_fraction)
 
 
 def pose_jitter(track: PoseTrack) -> float:
@@ -339,17 +347,15 @@ def split_articulated(traj: Trajectories, labels: np.ndarray, part: "Part", base
 
     Returns (rest, group) — the rest keeps the part's cluster id, the group gets
     ``new_cluster`` (``labels`` updated in place) — or None."""
+    from scipy.ndimage import median_filter
+
     from kinograph.vision.refine import explain_tolerance
 
     k = cfg.min_track_frames
     members = np.flatnonzero(labels == part.cluster)
     if len(members) < cfg.min_part_trajectories + cfg.min_cluster_size:
         return None
-    m = _track_motion(part)
-    Rw = base.R @ m.R
-    tw = np.einsum("nij,nj->ni", base.R, m.t) + base.t
-    world = ClusterMotion(Rw, tw, m.valid & base.valid, m.n_inliers, m.rms, m.centroid, m.n_tracks, m.inlier_fraction)
-    step, when = step_changes(traj, world, members, k)
+    step, when = step_changes(traj, _camera_motion(part, base), members, k)
     tol = explain_tolerance(traj, members, cfg)
     cand = np.flatnonzero(step > tol)
     if len(cand) < cfg.min_inliers:
@@ -435,10 +441,8 @@ def _joint_trim(traj: Trajectories, members: np.ndarray, part: "Part", base: Clu
     out[vidx[~fit.inlier]] = True
     if out.sum() < 3:
         return None
-    m = _track_motion(part)  # relative to the background: compose with it for the camera frame
-    Rw = base.R @ m.R
-    tw = np.einsum("nij,nj->ni", base.R, m.t) + base.t
-    m_out = ClusterMotion(Rw, tw, out & base.valid, m.n_inliers, m.rms, m.centroid, m.n_tracks, m.inlier_fraction)
+    cam = _camera_motion(part, base)
+    m_out = replace(cam, valid=cam.valid & out)
     r, n = motion_residuals(traj, m_out, members, 3)
     tol = explain_tolerance(traj, members, cfg)
     hand = (r < tol) & (n >= 3)
@@ -543,8 +547,8 @@ def holds(p: "Part", p2: "Part", mp: ClusterMotion, mp2: ClusterMotion, cfg: Vis
     (:func:`follower_spread`) and turning more than ``hand_rotation`` relative to it. A part
     jointed to p2 (a seat under the backrest that reclined on it) does the same, but is seen for
     as long as p2 (≥ 80 % of its frames) and a 1-DOF joint explains it; a hand is seen only while
-    it manipulates (:func:`_jointed_to`). Returns (spread m, rotation rad) when it holds, else None. ``mp``/``mp2``:
-    the parts' motions (:func:`_track_motion`)."""
+    it manipulates (:func:`_jointed_to`). ``mp`` / ``mp2``: the parts' motions
+    (:func:`_track_motion`). Returns (spread m, rotation rad) when it holds, else None."""
     mv2 = moving_frames(mp2)
     spread, rot, n = follower_spread(mp, mp2)
     if not (n >= max(5, 0.6 * int(mv2.sum())) and spread < cfg.hand_radius and rot > cfg.hand_rotation):
