@@ -348,8 +348,8 @@ class _Model:
         """Configuration range and speed: (q_lo, q_hi, speed); (0, 0, None) without a configuration.
 
         p(x | M) = ∫ N(x; f(q), Σ) U(q; [q_lo, q_hi]) dq (with ``FitConfig.rest_at_limits`` the
-        prior on q also has point masses at q_lo and q_hi, :func:`_rest_mixture`): a 1-DOF model does not get the projection
-        along its own motion for free — it pays for the range it needs. :meth:`score` evaluates the
+        prior on q also has point masses at q_lo and q_hi, :func:`_rest_mixture`): a 1-DOF model
+        does not get the projection along its own motion for free — it pays for the range it needs. :meth:`score` evaluates the
         integral exactly along the motion (the normal CDF between the range's ends,
         :func:`_log_ndtr_diff`): ≈ √(2π) / (|J|_Σ Δq) inside a long range, a Gaussian about the range
         for one shorter than the noise, so a 1-DOF model of a motionless track gains nothing from
@@ -381,8 +381,8 @@ class _Model:
         beyond the range falls off as a Gaussian tail from the range's end: joint limits); the
         returned d2p adds that distance beyond the end (for the reported position error).
         With ``rest`` the latent q is a mixture: at rest at either end of the range or uniform
-        over it (:func:`_rest_mixture`); span = (lo, hi, the mixture's weights).
-        ``residuals`` = a precomputed ``sq_residuals`` result; ``span`` = (lo, hi[, weights]) to reuse."""
+        over it (:func:`_rest_mixture`). ``residuals`` = a precomputed ``sq_residuals`` result;
+        ``span`` = (lo, hi) to reuse. The returned span is (lo, hi, the mixture's weights or None)."""
         q, d2p, d2r = residuals if residuals is not None else self.sq_residuals(prm, P, Q, sp, sr)
         d2p = np.nan_to_num(d2p, nan=1e12)
         d2r = np.nan_to_num(d2r, nan=1e12)
@@ -390,7 +390,7 @@ class _Model:
         if span is None:
             span = self.latent(prm, q, inlier, sp, sr, has_rot)[:2]
         lo, hi = span[:2]
-        weights = span[2] if len(span) > 2 else None
+        weights = None
         ll = _inlier_logpdf(d2p, d2r, sp, sr, has_rot)
         if v is None:
             return q, d2p, d2r, ll, (lo, hi, weights)
@@ -402,14 +402,14 @@ class _Model:
         L = max(v * (hi - lo), 1e-12)
         along = _log_ndtr_diff((hi - qq) * v, (lo - qq) * v) - np.log(L)
         if rest:
-            along, weights = _rest_mixture(along, (qq - lo) * v, (qq - hi) * v, inlier, weights)
+            along, weights = _rest_mixture(along, (qq - lo) * v, (qq - hi) * v, inlier)
         ll = ll + 0.5 * np.log(2 * np.pi) + along
         beyond = np.maximum(0.0, np.maximum(qq - hi, lo - qq)) * v
         return q, d2p + beyond * beyond, d2r, ll, (lo, hi, weights)
 
 
 def _rest_mixture(uniform: np.ndarray, s_lo: np.ndarray, s_hi: np.ndarray, inlier: np.ndarray | None,
-                  weights: np.ndarray | None, iterations: int = 15) -> tuple[np.ndarray, np.ndarray]:
+                  iterations: int = 15) -> tuple[np.ndarray, np.ndarray]:
     """Log density along the motion (noise units) when the joint rests at its limits.
 
     A demonstrated joint mostly rests at one end of its range (a door held open, a backrest that
@@ -418,24 +418,25 @@ def _rest_mixture(uniform: np.ndarray, s_lo: np.ndarray, s_hi: np.ndarray, inlie
     motion seen in a handful of frames loses to rigid plus outliers. The latent prior here is
     p(q) = w_u U(lo, hi) + w_lo δ(lo) + w_hi δ(hi): a pose at rest at an end scores the Gaussian of
     its distance s to that end, one in transit the uniform term. The weights (two free ones,
-    counted in k) are estimated by EM over the inliers (``weights`` given: reused); w_u ≥ 2 % keeps
-    the range a range. ``uniform`` = log of the uniform term, s_lo / s_hi = signed distances to the
-    ends in noise units. Returns (log density, weights)."""
+    counted in k) are estimated by EM over the inliers (all observations when ``inlier`` is None;
+    at most about a thousand of them, evenly spaced); w_u ≥ 2 % keeps the range a range.
+    ``uniform`` = log of the uniform term, s_lo / s_hi = signed distances to the ends in noise
+    units. Returns (log density, weights)."""
     comp = np.stack([uniform, -0.5 * s_lo * s_lo - _HALF_LOG_2PI, -0.5 * s_hi * s_hi - _HALF_LOG_2PI])
-    if weights is None:
-        sel = slice(None) if inlier is None or inlier.sum() < 2 else inlier
-        weights = np.array([0.5, 0.25, 0.25])
-        for _ in range(iterations):
-            a = np.log(weights)[:, None] + comp[:, sel]
-            r = np.exp(a - np.logaddexp.reduce(a, axis=0))
-            w = r.mean(axis=1)
-            w[0] = max(w[0], 0.02)
-            w = np.maximum(w, 1e-9)
-            w = w / w.sum()
-            done = np.abs(w - weights).max() < 1e-4
-            weights = w
-            if done:
-                break
+    idx = np.arange(comp.shape[1]) if inlier is None or inlier.sum() < 2 else np.flatnonzero(inlier)
+    fit = comp[:, idx[:: max(1, len(idx) // 1000)]]  # three weights: a thousand observations pin them down
+    weights = np.array([0.5, 0.25, 0.25])
+    for _ in range(iterations):
+        a = np.log(weights)[:, None] + fit
+        r = np.exp(a - np.logaddexp.reduce(a, axis=0))
+        w = r.mean(axis=1)
+        w[0] = max(w[0], 0.02)
+        w = np.maximum(w, 1e-9)
+        w = w / w.sum()
+        done = np.abs(w - weights).max() < 1e-4
+        weights = w
+        if done:
+            break
     return np.logaddexp.reduce(np.log(weights)[:, None] + comp, axis=0), weights
 
 
@@ -875,7 +876,7 @@ def _fit(track: PoseTrack, t: PoseTrack, type: str, model: "_Model", config: Fit
         q_all = q_all - q_all[0]
     _, d2p_all, d2r_all, a_all, span_all = model.score(
         prm, P_all, Q_all, None, sp, sr, has_rot, residuals=(q_all, res_all[1], res_all[2]), span=(lo, hi),
-        rest=rest,  # the weights again (re-zeroing may have swapped the range's ends)
+        rest=rest,  # its weights estimated again: re-zeroing q may have swapped the range's ends
     )
     a_all = np.log1p(-gamma) + a_all
     post_all = np.exp(a_all - np.logaddexp(a_all, np.log(gamma) + ll_out))
