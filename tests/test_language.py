@@ -62,6 +62,10 @@ PARSE_TABLE = [
      [("drawer", "drawer", "slide"), ("lid", "lid", "spin"), ("door", "door", "rotate")]),
     ("He turns the bicycle wheels, then leaves.", [("bicycle wheels", "wheel", "turn")]),
     ("The gizmo moves.", [("gizmo", "gizmo", "move")]),
+    # in context the tagger takes "backrest" for a superlative adjective (JJS, lemma "backr")
+    # attached to the verb with its determiner; the demo's caption
+    ("A person pushes the backrest of the office chair back. The backrest rotates. Then the person rotates the seat.",
+     [("backrest", "backrest", "push"), ("backrest", "backrest", "rotate"), ("seat", "seat", "rotate")]),
 ]
 
 

@@ -260,7 +260,8 @@ class _Analysis:
 
     def head_lemma(self, head: Any) -> str:
         lemma = head.lemma_.lower()
-        if head.tag_ in ("NNS", "NNPS") or lemma == head.text.lower():
+        # a noun the tagger took for an adjective ("backrest"/JJS, lemma "backr"): lemmatise it as a noun
+        if head.tag_ in ("NNS", "NNPS") or lemma == head.text.lower() or head.pos_ == "ADJ":
             from lemminflect import getLemma
 
             c = getLemma(head.text.lower(), upos="NOUN")
@@ -308,13 +309,17 @@ class _Analysis:
         if objs:
             return objs
         subj_toks = [c for c in kids if c.dep_ in _SUBJ_DEPS]
-        # tagger mistake: the subject attached as a compound/amod of the verb ("the seat spins")
+        # tagger mistake: the subject attached as a compound/amod of the verb ("the seat spins"),
+        # or an unknown noun tagged as an adjective right before the verb, its determiner attached
+        # to the verb too ("the backrest rotates": backrest/JJS — a determiner never modifies a verb)
+        det_before = {d.i + 1 for d in kids if d.dep_ == "det"}
         subj_toks += [
             c
             for c in kids
             if c.dep_ in ("compound", "amod", "nmod")
             and c.i < v.i
-            and (self._is_noun(c) or (v.i in self.repaired and c.i == v.i - 1 and c.pos_ == "ADJ"))
+            and (self._is_noun(c)
+                 or (c.i == v.i - 1 and c.pos_ == "ADJ" and (v.i in self.repaired or c.i in det_before)))
         ]
         if v.i in self.repaired and not subj_toks and v.i > 0 and v.dep_ != "conj":
             prev = v.nbor(-1)
