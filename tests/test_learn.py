@@ -187,6 +187,13 @@ def test_object_that_never_moves(door, tmp_path, cli):
                 shutil.copyfile(first, f)  # every frame is the first one: nothing moves
     code, _, err = cli(["learn", str(out), "--out", str(tmp_path / "o")])
     assert code == 2 and "no moving part found" in err and "never moves" in err
+    # the API raises a KinographError subclass that benchmarks can count as "nothing found"
+    from kinograph.errors import NoPartsError
+    from kinograph.io.demo import Demo
+    from kinograph.pipeline import learn
+
+    with pytest.raises(NoPartsError):
+        learn(Demo.open(out))
 
 
 def _copy_demo(door, dst, n=None):

@@ -10,3 +10,7 @@ class KinographError(Exception):
 
 class InputError(KinographError):
     """A file or argument the user gave us is malformed."""
+
+
+class NoPartsError(KinographError):
+    """The demonstration was read, but nothing in it moves rigidly: there is no part to learn."""

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Callable
 
-from kinograph.errors import KinographError
+from kinograph.errors import KinographError, NoPartsError
 from kinograph.fusion import FusionConfig, FusionResult, fuse
 from kinograph.io.demo import Demo
 from kinograph.kinematics import Selection, fit_pairs
@@ -57,7 +57,7 @@ def learn(
         raise KinographError(f"--language: expected one of {', '.join(LANGUAGE_MODES)}, got {options.language!r}")
     perception = perception or perceive(demo, options.vision, progress)             # D_v
     if perception.n_parts == 0:
-        raise KinographError(f"{demo.path}: no moving part found: {why_no_parts(perception, options.vision)}")
+        raise NoPartsError(f"{demo.path}: no moving part found: {why_no_parts(perception, options.vision)}")
     tracks = perception.tracks()                                                      # world + parts
     config = scene_fusion_config(options.fusion, perception)                          # + the vertical
     selections = fit_pairs(tracks, config.fit)                                        # θ̂, BIC per model

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kinograph.errors import KinographError
+from kinograph.errors import NoPartsError
 from kinograph.vision.config import VisionConfig
 
 
@@ -190,7 +190,7 @@ def _sway_one(args) -> dict:
         opts = replace(opts, vision=vis)
         try:
             r = learn(demo, demo.captions[0] if demo.captions else None, opts)
-        except KinographError:  # no moving part found: nothing learned, every joint missed
+        except NoPartsError:  # nothing learned: every joint missed
             n_star = demo.groundtruth.n_parts
             out[key] = {"n_v": 0, "joints_right": 0, "joints": n_star, "n_star": n_star}
             continue
