@@ -8,6 +8,8 @@ noise is rejected when rigid is its best model relative to the static scene."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from kinograph.kinematics import se3
@@ -167,3 +169,48 @@ def test_a_seat_under_a_reclining_backrest_is_not_a_hand_that_holds_it():
     hand = _body_part("part2", Rs, ts, SWIVEL_AT + [0.0, 0.3, 0.0], brief, 15)
     held = holds(hand, back, _track_motion(hand), _track_motion(back), cfg)
     assert held is not None and held[1] > cfg.hand_rotation
+
+
+def _far_cluster(moved: float, life: int, seed: int = 0):
+    """Trajectories of 60 features 3 m away, a new one every frame, each seen for ``life`` frames,
+    with 5 mm of noise; the cluster translates by ``moved`` metres over frames 30-90."""
+    rng = np.random.default_rng(seed)
+    n_tr = 60
+    pts = np.c_[rng.uniform(-1.2, 1.2, n_tr), rng.uniform(-0.8, 0.8, n_tr), rng.uniform(2.8, 3.4, n_tr)]
+    shift = _ramp(30, 90, moved)[:, None] * np.array([1.0, 0.0, 0.0])
+    frame, track, xyz = [], [], []
+    for k in range(n_tr):
+        f = np.arange(k, min(k + life, T))
+        frame.append(f), track.append(np.full(len(f), k)), xyz.append(pts[k] + shift[f] + rng.normal(0, 0.005, (len(f), 3)))
+    frame, track, xyz = (np.concatenate(a) for a in (frame, track, xyz))
+    o = np.argsort(frame, kind="stable")
+    xyz = xyz[o].astype(np.float32)
+    uv = (525.0 * xyz[:, :2] / xyz[:, 2:] + [320.0, 240.0]).astype(np.float32)
+    return Trajectories(frame[o].astype(np.int32), track[o].astype(np.int32), xyz, uv, T, n_tr)
+
+
+def test_features_that_move_only_within_their_noise_do_not_make_a_part():
+    from kinograph.vision.pipeline import member_motion_snr
+
+    cfg = VisionConfig()
+    members = np.arange(60)
+    still = member_motion_snr(_far_cluster(0.0, 20), members, None)
+    moved = member_motion_snr(_far_cluster(0.3, 60), members, None)
+    assert still < cfg.min_member_snr < moved
+    # the same with 1 mm noise: a small motion stands out
+    traj, seat, back = _scene()
+    assert member_motion_snr(traj, seat, None) > 3 * cfg.min_member_snr
+
+
+def test_a_part_whose_pose_moves_by_a_few_times_its_noise_is_static():
+    from kinograph.vision.pipeline import moves_within_noise, pose_jitter, rotation_jitter
+
+    k = VisionConfig().min_motion_snr
+    still = _noise_part(0.0)
+    assert np.isfinite(rotation_jitter(still.track))
+    assert still.motion > VisionConfig().min_motion and moves_within_noise(still, k)
+    door = _noise_part(30.0)
+    assert door.motion > 2 * k * pose_jitter(door.track) and not moves_within_noise(door, k)
+    # a turn about an axis through its own reference point: little translation, a clear rotation
+    turn = replace(still, rotation=float(np.radians(30.0)))
+    assert not moves_within_noise(turn, k)

@@ -71,6 +71,13 @@ class VisionConfig:
                         backrest reclined on its seat; pipeline.split_articulated).
       reject_rigid:     reject a part whose BIC-best model relative to the static scene is rigid
                         (pipeline.rigid_to_scene): it moved by more than min_motion only in noise.
+      min_motion_snr:   reject a part whose motion (95th-percentile displacement of its reference
+                        point) is below this many times its frame-to-frame pose noise
+                        (pipeline.pose_jitter): a cluster of noisy far points whose pose wanders
+                        as its members come and go (0 = off).
+      min_member_snr:   reject a part whose member trajectories move, in the median, less than
+                        this many times their own frame-to-frame noise
+                        (pipeline.member_motion_snr; 0 = off).
       max_residual:     clusters whose median per-frame rigid-fit RMS exceeds it (m) are non-rigid
                         (the hand/arm) and rejected.
       min_attached_ratio, hand_radius (m), hand_rotation (rad): hand/arm rejection rules, see
@@ -147,6 +154,8 @@ class VisionConfig:
     split_free_bodies: bool = True
     split_articulated: bool = True
     reject_rigid: bool = True
+    min_motion_snr: float = 10.0
+    min_member_snr: float = 15.0
     min_motion: float = 0.02
     min_rotation: float = 0.05
     max_residual: float = 0.012

@@ -160,6 +160,69 @@ def pose_jitter(track: PoseTrack) -> float:
     return float(np.linalg.norm(s))
 
 
+def rotation_jitter(track: PoseTrack) -> float:
+    """Robust frame-to-frame orientation noise (rad) of a track, as :func:`pose_jitter` for
+    positions: the MAD of the second differences of its frame-to-frame rotation vectors over runs
+    of three consecutive valid frames, divided by √6. NaN without orientations or with fewer
+    than 5 such runs."""
+    if track.orientations is None:
+        return float("nan")
+    v = track.valid
+    idx = np.flatnonzero(v[:-2] & v[1:-1] & v[2:])
+    if len(idx) < 5:
+        return float("nan")
+    q = track.orientations
+    w0 = se3.quat_to_rotvec(se3.quat_multiply(se3.quat_conjugate(q[idx]), q[idx + 1]))
+    w1 = se3.quat_to_rotvec(se3.quat_multiply(se3.quat_conjugate(q[idx + 1]), q[idx + 2]))
+    d2 = w1 - w0
+    s = 1.4826 * np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) / np.sqrt(6.0)
+    return float(np.linalg.norm(s))
+
+
+def moves_within_noise(part: "Part", k: float) -> bool:
+    """Whether a part's motion relative to the static scene is below ``k`` times its pose noise,
+    in translation (its :attr:`Part.motion` vs :func:`pose_jitter`) and in rotation
+    (:attr:`Part.rotation` vs :func:`rotation_jitter`; a position-only track has none). A
+    cluster of noisy far points whose pose wanders as members come and go moves by a few times its
+    noise; a demonstrated part by tens to hundreds. Not judged (False) without a noise estimate."""
+    jt, jr = pose_jitter(part.track), rotation_jitter(part.track)
+    if not np.isfinite(jt):
+        return False
+    return part.motion < k * jt and not (np.isfinite(jr) and part.rotation >= k * jr)
+
+
+def member_motion_snr(traj: Trajectories, members: np.ndarray, base: ClusterMotion | None, min_obs: int = 8) -> float:
+    """Median over a cluster's member trajectories of how far each one moves relative to the
+    static scene in units of its own noise: the largest displacement of its 5-frame running
+    median from its first value, divided by its frame-to-frame noise (the MAD of its second
+    differences / √6, floored at 0.1 mm). A demonstrated part's features each move by tens of
+    their noise; a cluster assembled from noisy far features, whose pose drifts as its members
+    come and go, moves by a few to ~15. NaN without members of ≥ ``min_obs`` observations."""
+    from scipy.ndimage import median_filter
+
+    rows = np.flatnonzero(np.isin(traj.track, members))
+    f = traj.frame[rows]
+    if base is not None:
+        keep = base.valid[f]
+        rows, f = rows[keep], f[keep]
+        X = apply_rows(base.R, base.t, f, traj.xyz[rows])
+    else:
+        X = traj.xyz[rows].astype(float)
+    tid = traj.track[rows]
+    o = np.argsort(tid, kind="stable")  # rows are in frame order; keep it within each track
+    tid, X = tid[o], X[o]
+    cuts = np.flatnonzero(np.diff(tid)) + 1
+    ratios = []
+    for Y in np.split(X, cuts):
+        if len(Y) < max(min_obs, 5):
+            continue
+        d2 = Y[:-2] - 2.0 * Y[1:-1] + Y[2:]
+        noise = float(np.linalg.norm(1.4826 * np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) / np.sqrt(6.0)))
+        S = median_filter(Y, size=(5, 1), mode="nearest")
+        ratios.append(float(np.linalg.norm(S - S[0], axis=1).max()) / max(noise, 1e-4))
+    return float(np.median(ratios)) if ratios else float("nan")
+
+
 def _jointed_to(part: "Part", other: "Part", cfg: VisionConfig) -> bool:
     """Whether ``part`` is an object part articulated on ``other`` rather than a hand that grasps
     it and lets go: seen for about as long as ``other`` (≥ 80 % of its frames: a part attached to
@@ -762,12 +825,20 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
     # a part must move relative to the static scene by model selection, not only by the
     # thresholds of candidate_part: scattered far background points whose pose noise exceeds 2 cm,
     # a bicycle wheel's few features on the hub
-    if cfg.reject_rigid:
+    if cfg.reject_rigid or cfg.min_motion_snr > 0 or cfg.min_member_snr > 0:
         keep = []
         for p in parts:
-            if rigid_to_scene(p):
+            info = {"motion_m": p.motion, "rotation_rad": p.rotation}
+            if cfg.min_motion_snr > 0 and moves_within_noise(p, cfg.min_motion_snr):
+                rejected.append(Rejected(p.cluster, "static: moves within its pose noise", p.n_trajectories,
+                                         p.frames_seen, info | {"jitter_m": pose_jitter(p.track),
+                                                                "jitter_rad": rotation_jitter(p.track)}))
+            elif cfg.min_member_snr > 0 and (ms := member_motion_snr(traj, np.flatnonzero(labels == p.cluster), base)) < cfg.min_member_snr:
+                rejected.append(Rejected(p.cluster, "static: its features move within their noise", p.n_trajectories,
+                                         p.frames_seen, info | {"member_snr": ms}))
+            elif cfg.reject_rigid and rigid_to_scene(p):
                 rejected.append(Rejected(p.cluster, "static: rigid is its best model relative to the static scene",
-                                         p.n_trajectories, p.frames_seen, {"motion_m": p.motion, "rotation_rad": p.rotation}))
+                                         p.n_trajectories, p.frames_seen, info))
             else:
                 keep.append(p)
         parts = keep
