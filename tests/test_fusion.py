@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -150,6 +152,24 @@ def test_uninformative_noun_cannot_displace_the_caption(arc_tracks, arc_sels):
     # with only uninformative nouns left, vision decides as before
     only = [m for m in ms if m.head == "handle"]
     assert _joint(fuse(arc_tracks, only, selections=arc_sels), "part1").type == "prismatic"
+
+
+def test_the_part_a_demonstrator_moves_takes_the_single_moving_part():
+    """More named parts than found parts: the part takes the noun its verb acts on ("slides the
+    frame"), not a part that moves along ("the wheel rotates"). Choosing by BIC alone places
+    whichever noun agrees with vision, so the caption could never correct vision's type."""
+    ms = ground_caption("A person slides the frame forward. The wheel rotates.", DictionaryGrounder(), noun_evidence=False)
+    assert {m.head: (m.type, m.patient) for m in ms} == {"frame": ("prismatic", True), "wheel": ("revolute", False)}
+    tracks = {"background": _static(), "part1": _arc("part1", deg=40.0)}
+    sels = fit_pairs(tracks, FitConfig())
+    gap = sels[("background", "part1")].models["prismatic"].bic - sels[("background", "part1")].best.bic
+    assert sels[("background", "part1")].best.type == "revolute" and 0 < gap < 13.8
+    res = fuse(tracks, ms, selections=sels)
+    assert res.assignment == {"frame": "part1"}
+    assert _joint(res, "part1").type == "prismatic" and _joint(res, "part1").evidence == "language"
+    # the same mentions without the patient role: the noun that agrees with vision is placed
+    res = fuse(tracks, [replace(m, patient=False) for m in ms], selections=sels)
+    assert res.assignment == {"wheel": "part1"} and _joint(res, "part1").type == "revolute"
 
 
 def test_group_mentions_shift_and_merge():

@@ -185,7 +185,8 @@ def test_mention_is_frozen_and_serialisable():
     with pytest.raises(dataclasses.FrozenInstanceError):
         m.verb = "slide"  # type: ignore[misc]
     d = m.to_dict()
-    assert set(d) == {"noun", "head", "verb", "type", "p"} and set(d["p"]) == {"prismatic", "revolute"}
+    assert set(d) == {"noun", "head", "verb", "type", "p", "patient"} and set(d["p"]) == {"prismatic", "revolute"}
+    assert d["patient"] is False  # the lid moves on its own in this sentence
 
 
 def test_make_grounder_errors():
@@ -284,3 +285,14 @@ def test_parser_never_crashes_and_never_returns_agents(words):
         assert m.type in ("prismatic", "revolute", "ambiguous")
         assert m.head not in {"man", "she", "it", "them"}
         assert math.isclose(m.p.prismatic + m.p.revolute, 1.0)
+
+
+def test_patients_are_the_parts_a_verb_acts_on():
+    """Objects of a verb and subjects of its passive are patients (the demonstrator moves them);
+    the subject of an intransitive motion is not."""
+    from kinograph.language import parse_caption
+
+    got = {(v.noun, v.verb): v.patient for v in parse_caption(
+        "A person pushes the bicycle frame forward. The front wheel spins. The base is rotated. The door opens.")}
+    assert got == {("bicycle frame", "push"): True, ("front wheel", "spin"): False, ("base", "rotate"): True,
+                   ("door", "open"): False}

@@ -21,7 +21,10 @@ Given the part tracks (vision, D_v) and the caption's Mentions (language, D_l):
    placed (otherwise a caption that contradicts vision would simply be left out); with more groups
    than parts, an assignment placing more *informative* groups (a verb that prefers a type) wins
    over one that places an uninformative group instead (else "pulls the handle" would let the
-   part escape "the door rotates").
+   part escape "the door rotates"); then one placing more *patients* (parts the verb acts on,
+   "pushes the frame", over subjects of an intransitive motion, "the front wheel rotates": the
+   demonstrator moves them, so vision sees them move — and the choice would otherwise follow
+   vision's preferred type, so the caption could never correct it).
 3. **Combined BIC per edge** (eq. 8): for the pair (i, j) and model M,
    BIC(M) = −2 (log p(D_v | M, θ̂) + log p(D_l | M)) + k log(n_v + n_l), with n_v the visual
    observations of the fit and n_l the mentions applied. A mention describes how its part moves
@@ -87,6 +90,12 @@ class NounGroup:
     @property
     def informative(self) -> bool:
         return any(v != 0.0 for v in self.lingual.values())
+
+    @property
+    def patient(self) -> bool:
+        """Some mention has the part as what its verb acts on ("pushes the frame"), not as the
+        subject of an intransitive motion ("the wheel rotates")."""
+        return any(m.patient for m in self.mentions)
 
 
 @dataclass(frozen=True)
@@ -283,10 +292,13 @@ def fuse(
         total = sum(2.0 * d["weight"] for _, _, d in T.edges(data=True))
         # more groups than parts: an assignment that leaves an informative group out for an
         # uninformative one ("pulls the handle" 0.5/0.5 instead of "the door rotates") would
-        # escape the caption — place as many informative groups as possible, then lowest BIC
-        n_inf = sum(g.informative for g in ass.values())
-        if best is None or n_inf > best[3] or (n_inf == best[3] and total < best[0] - 1e-9):
-            best = (total, ass, scored, n_inf)
+        # escape the caption — place as many informative groups as possible; then as many
+        # patients as possible (the parts the demonstrator moves, which vision sees moving and
+        # tracks: "pushes the frame" before "the wheel rotates" — else the caption's choice
+        # would follow vision's type and never correct it); then lowest BIC
+        rank = (sum(g.informative for g in ass.values()), sum(g.patient for g in ass.values()))
+        if best is None or rank > best[3] or (rank == best[3] and total < best[0] - 1e-9):
+            best = (total, ass, scored, rank)
     assert best is not None
     total, ass, scored, _ = best
 

@@ -73,6 +73,8 @@ class Mention:
     type: ``prismatic`` | ``revolute`` | ``ambiguous`` — the grounder's decision.
     p:    the likelihood p(D_l | M) for M = prismatic / revolute (after noun evidence, if on).
     sentence: 0-based sentence index in the caption.
+    patient: the part is what the verb acts on (its object, or the subject of its passive), not
+          the subject of an intransitive motion — see :class:`~kinograph.language.VerbNoun`.
     """
 
     noun: str
@@ -81,9 +83,11 @@ class Mention:
     type: str
     p: Likelihood
     sentence: int = 0
+    patient: bool = False
 
     def to_dict(self) -> dict[str, Any]:
-        return {"noun": self.noun, "head": self.head, "verb": self.verb, "type": self.type, "p": self.p.to_dict()}
+        return {"noun": self.noun, "head": self.head, "verb": self.verb, "type": self.type, "p": self.p.to_dict(),
+                "patient": self.patient}
 
 
 def noun_evidence(head: str) -> Likelihood | None:
@@ -122,7 +126,7 @@ class Grounder:
             ne = noun_evidence(vn.head)
             if ne is not None:
                 p = p.times(ne)
-        return Mention(vn.noun, vn.head, vn.verb, self.decide(p), p, vn.sentence)
+        return Mention(vn.noun, vn.head, vn.verb, self.decide(p), p, vn.sentence, vn.patient)
 
     def describe(self) -> str:
         return self.name

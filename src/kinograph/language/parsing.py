@@ -85,12 +85,16 @@ class VerbNoun:
     head: the lemma of the phrase's head noun ("wheel"), "" when there is no noun.
     verb: the verb lemma ("spin").
     sentence: 0-based index of the sentence the verb is in.
+    patient: the part is acted on — the object of the verb or the subject of its passive ("a
+          person pushes *the frame*", "*the base* is rotated") — rather than the subject of an
+          intransitive motion ("*the front wheel* rotates").
     """
 
     noun: str
     head: str
     verb: str
     sentence: int
+    patient: bool = False
 
 
 def check_caption(caption: str, where: str = "caption") -> str:
@@ -298,8 +302,14 @@ class _Analysis:
 
     def targets(self, v: Any, depth: int = 0) -> list[Any]:
         """The part-noun tokens verb ``v`` acts on."""
+        return self.targets_and_role(v, depth)[0]
+
+    def targets_and_role(self, v: Any, depth: int = 0) -> tuple[list[Any], bool]:
+        """The part-noun tokens verb ``v`` acts on, and whether they are its patients (objects of
+        the verb or subjects of its passive: parts a demonstrator moves) rather than the subjects
+        of an intransitive motion."""
         if depth > 5:
-            return []
+            return [], False
         relcl_head = v.head if v.dep_ == "relcl" else None
         kids = list(v.children)
         obj_toks = [c for c in kids if c.dep_ in _OBJ_DEPS]
@@ -307,7 +317,7 @@ class _Analysis:
         obj_toks += [c for c in kids if c.dep_ in ("ccomp", "xcomp", "oprd") and c.i > v.i and self._is_noun(c)]
         objs, _ = self._resolve_all(obj_toks, relcl_head)
         if objs:
-            return objs
+            return objs, True
         subj_toks = [c for c in kids if c.dep_ in _SUBJ_DEPS]
         # tagger mistake: the subject attached as a compound/amod of the verb ("the seat spins"),
         # or an unknown noun tagged as an adjective right before the verb, its determiner attached
@@ -327,13 +337,13 @@ class _Analysis:
                 subj_toks.append(prev)
         subj, agent = self._resolve_all(subj_toks, relcl_head)
         if subj and not agent:
-            return subj
+            return subj, False
         if subj:  # mixed agent/part subjects: keep the parts
-            return subj
+            return subj, False
         if v.dep_ in ("amod", "acl") and self._is_noun(v.head) and not self._is_agent(v.head):
-            return [v.head]
+            return [v.head], v.tag_ == "VBN"  # "the opened door" / "the spinning wheel"
         if relcl_head is not None and self._is_noun(relcl_head) and not self._is_agent(relcl_head):
-            return [relcl_head]
+            return [relcl_head], False
         # right-node raising: "he pushes and pulls the drawer"
         preps = [c for c in kids if c.dep_ in ("prep", "prt", "agent")]
         if not preps:
@@ -341,14 +351,14 @@ class _Analysis:
                 if c.dep_ == "conj" and self.is_verb(c):
                     o, _ = self._resolve_all([x for x in c.children if x.dep_ in _OBJ_DEPS], None)
                     if o:
-                        return o
+                        return o, True
         # inherit from the governing clause: "the door opens and closes", "the wheel keeps spinning",
         # "then it is closed"
         if subj_toks:  # an own (agent) subject and no object: nothing to inherit
-            return []
+            return [], False
         if v.dep_ in _INHERIT_DEPS and v.head is not v and self.is_verbish(v.head):
-            return self.targets(v.head, depth + 1)
-        return []
+            return self.targets_and_role(v.head, depth + 1)
+        return [], False
 
 
 def _extract(doc: Any) -> list[VerbNoun]:
@@ -363,7 +373,7 @@ def _extract(doc: Any) -> list[VerbNoun]:
         verb = an.lemma(t)
         if not verb.isalpha():
             continue
-        targets = an.targets(t)
+        targets, patient = an.targets_and_role(t)
         sent = an.sent_of.get(t.i, 0)
         if not targets:
             if verb in an.wl.motion_verbs and (t.i, -1) not in seen:
@@ -375,5 +385,5 @@ def _extract(doc: Any) -> list[VerbNoun]:
             if key in seen:
                 continue
             seen.add(key)
-            out.append(VerbNoun(an.phrase(n), an.head_lemma(n), verb, sent))
+            out.append(VerbNoun(an.phrase(n), an.head_lemma(n), verb, sent, patient))
     return out
