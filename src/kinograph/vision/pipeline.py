@@ -741,39 +741,86 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
             rejected.append(reason)
         else:
             cands.append(cand)
-    cands.sort(key=lambda p: -p.n_trajectories)
-    parts = [replace(p, name=f"part{i + 1}", track=replace(p.track, name=f"part{i + 1}")) for i, p in enumerate(cands)]
-    # fragments of one part seen at different times become one part (before the hand rules,
-    # which compare a candidate with the parts it moves beside)
-    if cfg.join_fragments and len(parts) > 1:
-        parts, _ = merge_fragments(parts)
-    # a part must be articulated: some 1-DOF joint (to the static scene or to another part)
-    # explains its motion to about its own pose noise; a free 6-DOF body (an arm segment) is not
-    if cfg.max_joint_ratio > 0 and parts:
-        keep = []
-        for p in parts:
-            ratio = joint_ratio(p, parts)
-            if ratio <= cfg.max_joint_ratio:
-                keep.append(p)
-                continue
-            # a part mixed with the hand that held it: split the cluster more strictly and keep
-            # the piece a 1-DOF joint explains
-            sub = split_free_body(traj, labels, p, base, [q for q in parts if q.name != p.name], cfg, rng,
-                                  timestamps) if cfg.split_free_bodies else None
-            if sub is not None:
-                part_, r2 = sub
-                rejected.append(Rejected(p.cluster, "free body; the jointed piece of its split kept as a part",
-                                         p.n_trajectories - part_.n_trajectories, p.frames_seen,
-                                         {"joint_residual_ratio": ratio, "piece_ratio": r2,
-                                          "piece_trajectories": float(part_.n_trajectories)}))
-                keep.append(part_)
-                continue
-            rejected.append(Rejected(p.cluster, "no 1-DOF joint explains its motion (free body: hand/arm)",
-                                     p.n_trajectories, p.frames_seen, {"joint_residual_ratio": ratio}))
-        parts = keep
+    parts = _renamed(cands)
+    # the late rules, in order: each takes the parts the previous ones kept
+    ctx = _Rules(traj, labels, base, cfg, rng, timestamps, rejected)
+    for on, rule in (
+        (cfg.join_fragments, _join_fragments),
+        (cfg.max_joint_ratio > 0, _free_bodies),
+        (True, _attached_hands),
+        (True, _holding_hands),
+        (cfg.entry_exit_speed > 0, _entering_arms),
+        (cfg.split_articulated, _sub_bodies),
+        (cfg.reject_rigid or cfg.min_motion_snr > 0 or cfg.min_member_snr > 0, _static_parts),
+        (cfg.line_width > 0, _unobservable_rotations),
+    ):
+        if on and parts:
+            parts = rule(parts, ctx)
+    parts = _renamed(parts)
+    timings["select"] = time.perf_counter() - t2
+    return parts, base, bg, rejected, clus, timings
+
+
+def _renamed(parts: list[Part]) -> list[Part]:
+    """The parts, largest first, named part1, part2, ..."""
+    parts = sorted(parts, key=lambda p: -p.n_trajectories)
+    return [replace(p, name=f"part{i + 1}", track=replace(p.track, name=f"part{i + 1}")) for i, p in enumerate(parts)]
+
+
+@dataclass
+class _Rules:
+    """What the late part rules of :func:`analyse` share: the trajectories, the cluster labels
+    (edited in place by the splits), the static background's motion, the settings, the random
+    generator and the list of rejected clusters each rule appends to."""
+
+    traj: Trajectories
+    labels: np.ndarray
+    base: ClusterMotion
+    cfg: VisionConfig
+    rng: np.random.Generator
+    timestamps: np.ndarray | None
+    rejected: list[Rejected]
+
+    def reject(self, p: Part, reason: str, n_trajectories: int | None = None, **detail: float) -> None:
+        n = p.n_trajectories if n_trajectories is None else n_trajectories
+        self.rejected.append(Rejected(p.cluster, reason, n, p.frames_seen, detail))
+
+
+def _join_fragments(parts: list[Part], r: _Rules) -> list[Part]:
+    """Fragments of one part seen at different times become one part (before the hand rules,
+    which compare a candidate with the parts it moves beside)."""
+    return merge_fragments(parts)[0] if len(parts) > 1 else parts
+
+
+def _free_bodies(parts: list[Part], r: _Rules) -> list[Part]:
+    """A part must be articulated: some 1-DOF joint (to the static scene or to another part)
+    explains its motion to about its own pose noise; a free 6-DOF body (an arm segment) is not.
+    A part mixed with the hand that held it is split more strictly and the piece a 1-DOF joint
+    explains is kept."""
+    keep = []
+    for p in parts:
+        ratio = joint_ratio(p, parts)
+        if ratio <= r.cfg.max_joint_ratio:
+            keep.append(p)
+            continue
+        sub = split_free_body(r.traj, r.labels, p, r.base, [q for q in parts if q.name != p.name], r.cfg, r.rng,
+                              r.timestamps) if r.cfg.split_free_bodies else None
+        if sub is not None:
+            piece, r2 = sub
+            r.reject(p, "free body; the jointed piece of its split kept as a part", p.n_trajectories - piece.n_trajectories,
+                     joint_residual_ratio=ratio, piece_ratio=r2, piece_trajectories=float(piece.n_trajectories))
+            keep.append(piece)
+        else:
+            r.reject(p, "no 1-DOF joint explains its motion (free body: hand/arm)", joint_residual_ratio=ratio)
+    return keep
+
+
+def _attached_hands(parts: list[Part], r: _Rules) -> list[Part]:
+    """Hand/arm, first rule: a part that is rigidly attached to another part for only part of the
+    time they are both seen (it grasps, moves with it, lets go), and is seen in fewer frames than
+    that part."""
+    cfg = r.cfg
     pm = {p.name: _track_motion(p) for p in parts}
-    # hand/arm: a part that is rigidly attached to another part for only part of the time they
-    # are both seen (it grasps, moves with it, lets go), and is seen in fewer frames than that part
     drop: set[str] = set()
     for p in parts:
         for p2 in parts:
@@ -783,73 +830,80 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
             if (n >= cfg.min_track_frames and cfg.min_attached_ratio <= frac < 0.98 and p.frames_seen < p2.frames_seen
                     and not _jointed_to(p, p2, cfg)):
                 drop.add(p.name)
-                rejected.append(Rejected(p.cluster, f"attached to cluster {p2.cluster} for {frac:.0%} of the time (hand)",
-                                         p.n_trajectories, p.frames_seen, {"attached_fraction": frac}))
+                r.reject(p, f"attached to cluster {p2.cluster} for {frac:.0%} of the time (hand)", attached_fraction=frac)
                 break
-    # hand/arm, second rule: a part that stays within ``hand_radius`` of a (larger) part during
-    # all of that part's motion without being rigid with it — it holds and moves it
+    return [p for p in parts if p.name not in drop]
+
+
+def _holding_hands(parts: list[Part], r: _Rules) -> list[Part]:
+    """Hand/arm, second rule: a part that stays within ``hand_radius`` of a (larger) part during
+    all of that part's motion without being rigid with it — it holds and moves it."""
+    pm = {p.name: _track_motion(p) for p in parts}
+    drop: set[str] = set()
     for p in parts:
-        if p.name in drop:
-            continue
         for p2 in parts:
             if p2.name == p.name or p2.name in drop or p.n_trajectories > p2.n_trajectories:
                 continue
-            hold = holds(p, p2, pm[p.name], pm[p2.name], cfg)
+            hold = holds(p, p2, pm[p.name], pm[p2.name], r.cfg)
             if hold is not None:
-                spread, rot = hold
                 drop.add(p.name)
-                rejected.append(Rejected(p.cluster, f"follows cluster {p2.cluster} loosely while it moves (hand)",
-                                         p.n_trajectories, p.frames_seen, {"follow_spread_m": spread, "follow_rotation_rad": rot}))
+                r.reject(p, f"follows cluster {p2.cluster} loosely while it moves (hand)", follow_spread_m=hold[0],
+                         follow_rotation_rad=hold[1])
                 break
-    # hand/arm, third rule: an arm enters the view moving and leaves it moving; an object part is
-    # at rest before it is grasped or after it is let go. A part seen in the first or the last
-    # frames is not judged (a video cut to the motion starts and ends moving).
-    if cfg.entry_exit_speed > 0:
-        for p in parts:
-            v = np.flatnonzero(p.track.valid)
-            if p.name in drop or v[0] < 3 or v[-1] > T - 4:
-                continue
+    return [p for p in parts if p.name not in drop]
+
+
+def _entering_arms(parts: list[Part], r: _Rules) -> list[Part]:
+    """Hand/arm, third rule: an arm enters the view moving and leaves it moving; an object part is
+    at rest before it is grasped or after it is let go. A part seen in the first or the last
+    frames is not judged (a video cut to the motion starts and ends moving)."""
+    T = r.traj.n_frames
+    keep = []
+    for p in parts:
+        v = np.flatnonzero(p.track.valid)
+        if v[0] >= 3 and v[-1] <= T - 4:
             a, b = end_speeds(p.track)
-            if min(a, b) > cfg.entry_exit_speed:
-                drop.add(p.name)
-                rejected.append(Rejected(p.cluster, "moving when first and last seen (hand/arm)",
-                                         p.n_trajectories, p.frames_seen, {"entry_speed": a, "exit_speed": b}))
-    parts = [p for p in parts if p.name not in drop]
-    # a sub-body that articulated once inside a part (a backrest reclined on its seat)
-    if cfg.split_articulated and parts:
-        out = []
-        for p in parts:
-            sp = split_articulated(traj, labels, p, base, int(labels.max()) + 1, cfg, rng, timestamps)
-            out.extend(sp if sp is not None else [p])
-        parts = out
-    # a part must move relative to the static scene by model selection, not only by the
-    # thresholds of candidate_part: scattered far background points whose pose noise exceeds 2 cm,
-    # a bicycle wheel's few features on the hub
-    if cfg.reject_rigid or cfg.min_motion_snr > 0 or cfg.min_member_snr > 0:
-        keep = []
-        for p in parts:
-            info = {"motion_m": p.motion, "rotation_rad": p.rotation}
-            if cfg.min_motion_snr > 0 and moves_within_noise(p, cfg.min_motion_snr):
-                rejected.append(Rejected(p.cluster, "static: moves within its pose noise", p.n_trajectories,
-                                         p.frames_seen, info | {"jitter_m": pose_jitter(p.track),
-                                                                "jitter_rad": rotation_jitter(p.track)}))
-            elif cfg.min_member_snr > 0 and (ms := member_motion_snr(traj, np.flatnonzero(labels == p.cluster), base)) < cfg.min_member_snr:
-                rejected.append(Rejected(p.cluster, "static: its features move within their noise", p.n_trajectories,
-                                         p.frames_seen, info | {"member_snr": ms}))
-            elif cfg.reject_rigid and rigid_to_scene(p):
-                rejected.append(Rejected(p.cluster, "static: rigid is its best model relative to the static scene",
-                                         p.n_trajectories, p.frames_seen, info))
-            else:
-                keep.append(p)
-        parts = keep
-    # a part seen as a line of features parallel to its rotation axis: the rotation is not
-    # observable (the pose fit holds it near the previous frame's), the positions carry it
-    if cfg.line_width > 0:
-        parts = [_position_only(p) if rotation_unobservable(p, cfg) else p for p in parts]
-    parts.sort(key=lambda p: -p.n_trajectories)
-    parts = [replace(p, name=f"part{i + 1}", track=replace(p.track, name=f"part{i + 1}")) for i, p in enumerate(parts)]
-    timings["select"] = time.perf_counter() - t2
-    return parts, base, bg, rejected, clus, timings
+            if min(a, b) > r.cfg.entry_exit_speed:
+                r.reject(p, "moving when first and last seen (hand/arm)", entry_speed=a, exit_speed=b)
+                continue
+        keep.append(p)
+    return keep
+
+
+def _sub_bodies(parts: list[Part], r: _Rules) -> list[Part]:
+    """A sub-body that articulated once inside a part (a backrest reclined on its seat) becomes a
+    part of its own (:func:`split_articulated`)."""
+    out: list[Part] = []
+    for p in parts:
+        sp = split_articulated(r.traj, r.labels, p, r.base, int(r.labels.max()) + 1, r.cfg, r.rng, r.timestamps)
+        out.extend(sp if sp is not None else [p])
+    return out
+
+
+def _static_parts(parts: list[Part], r: _Rules) -> list[Part]:
+    """A part must move relative to the static scene by more than its noise and by model
+    selection, not only by the thresholds of :func:`candidate_part`: scattered far background
+    points whose pose wanders as members come and go, a bicycle wheel's few hub features."""
+    cfg = r.cfg
+    keep = []
+    for p in parts:
+        info = {"motion_m": p.motion, "rotation_rad": p.rotation}
+        if cfg.min_motion_snr > 0 and moves_within_noise(p, cfg.min_motion_snr):
+            r.reject(p, "static: moves within its pose noise", **info, jitter_m=pose_jitter(p.track),
+                     jitter_rad=rotation_jitter(p.track))
+        elif cfg.min_member_snr > 0 and (ms := member_motion_snr(r.traj, np.flatnonzero(r.labels == p.cluster), r.base)) < cfg.min_member_snr:
+            r.reject(p, "static: its features move within their noise", **info, member_snr=ms)
+        elif cfg.reject_rigid and rigid_to_scene(p):
+            r.reject(p, "static: rigid is its best model relative to the static scene", **info)
+        else:
+            keep.append(p)
+    return keep
+
+
+def _unobservable_rotations(parts: list[Part], r: _Rules) -> list[Part]:
+    """A part seen as a line of features parallel to its rotation axis cannot show that rotation
+    (the pose fit holds it near the previous frame's): its positions carry the motion."""
+    return [_position_only(p) if rotation_unobservable(p, r.cfg) else p for p in parts]
 
 
 def _prefetch(it, depth: int = 2):
