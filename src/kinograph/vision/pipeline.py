@@ -155,7 +155,13 @@ def pose_jitter(track: PoseTrack) -> float:
     if len(idx) < 5:
         return float("nan")
     P = track.positions
-    d2 = P[idx] - 2.0 * P[idx + 1] + P[idx + 2]
+    return _noise_from_second_differences(P[idx] - 2.0 * P[idx + 1] + P[idx + 2])
+
+
+def _noise_from_second_differences(d2: np.ndarray) -> float:
+    """Per-sample noise of a smooth signal from its second differences (k, 3): white noise of
+    σ per axis gives second differences of σ·√6, a motion smooth at video rate ≈ 0; the MAD
+    (×1.4826) per axis makes it robust to the frames where the motion accelerates."""
     s = 1.4826 * np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) / np.sqrt(6.0)
     return float(np.linalg.norm(s))
 
@@ -174,9 +180,7 @@ def rotation_jitter(track: PoseTrack) -> float:
     q = track.orientations
     w0 = se3.quat_to_rotvec(se3.quat_multiply(se3.quat_conjugate(q[idx]), q[idx + 1]))
     w1 = se3.quat_to_rotvec(se3.quat_multiply(se3.quat_conjugate(q[idx + 1]), q[idx + 2]))
-    d2 = w1 - w0
-    s = 1.4826 * np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) / np.sqrt(6.0)
-    return float(np.linalg.norm(s))
+    return _noise_from_second_differences(w1 - w0)
 
 
 def moves_within_noise(part: "Part", k: float) -> bool:
@@ -216,8 +220,7 @@ def member_motion_snr(traj: Trajectories, members: np.ndarray, base: ClusterMoti
     for Y in np.split(X, cuts):
         if len(Y) < max(min_obs, 5):
             continue
-        d2 = Y[:-2] - 2.0 * Y[1:-1] + Y[2:]
-        noise = float(np.linalg.norm(1.4826 * np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) / np.sqrt(6.0)))
+        noise = _noise_from_second_differences(Y[:-2] - 2.0 * Y[1:-1] + Y[2:])
         S = median_filter(Y, size=(5, 1), mode="nearest")
         ratios.append(float(np.linalg.norm(S - S[0], axis=1).max()) / max(noise, 1e-4))
     return float(np.median(ratios)) if ratios else float("nan")
