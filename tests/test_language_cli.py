@@ -24,8 +24,9 @@ def test_ground_json(capsys):
     assert code == 0
     d = json.loads(out)
     assert [(m["head"], m["verb"], m["type"]) for m in d["mentions"]] == [("drawer", "pull", "prismatic"), ("lid", "rotate", "revolute")]
+    assert [m["patient"] for m in d["mentions"]] == [True, False]  # "is pulled out": passive; "rotates": intransitive
     for m in d["mentions"]:
-        assert set(m) == {"noun", "head", "verb", "type", "p"}
+        assert set(m) == {"noun", "head", "verb", "type", "p", "patient"}
         assert m["p"]["prismatic"] + m["p"]["revolute"] == pytest.approx(1.0)
 
 
