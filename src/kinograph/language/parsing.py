@@ -300,10 +300,6 @@ class _Analysis:
                 parts.append(r)
         return parts, agent
 
-    def targets(self, v: Any, depth: int = 0) -> list[Any]:
-        """The part-noun tokens verb ``v`` acts on."""
-        return self.targets_and_role(v, depth)[0]
-
     def targets_and_role(self, v: Any, depth: int = 0) -> tuple[list[Any], bool]:
         """The part-noun tokens verb ``v`` acts on, and whether they are its patients (objects of
         the verb or subjects of its passive: parts a demonstrator moves) rather than the subjects
