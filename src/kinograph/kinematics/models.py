@@ -403,7 +403,7 @@ class _Model:
         along = _log_ndtr_diff((hi - qq) * v, (lo - qq) * v) - np.log(L)
         if rest:
             along, weights = _rest_mixture(along, (qq - lo) * v, (qq - hi) * v, inlier)
-        ll = ll + 0.5 * np.log(2 * np.pi) + along
+        ll = ll + _HALF_LOG_2PI + along
         beyond = np.maximum(0.0, np.maximum(qq - hi, lo - qq)) * v
         return q, d2p + beyond * beyond, d2r, ll, (lo, hi, weights)
 

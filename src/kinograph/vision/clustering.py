@@ -179,12 +179,8 @@ def static_trajectories(traj: Trajectories, candidates: np.ndarray, config: Visi
                        len(kf), traj.n_tracks)
     traj = sub
     dom = estimate_motion(traj, member, config, rng, refine_iterations=1)
-    if camera_moves(dom, config) and config.max_background_tracks > config.max_pose_tracks:
-        # a moving camera: the background's trajectories are short-lived, and a sample of
-        # max_pose_tracks leaves mid-video keyframes with a handful of them (the chained poses
-        # then drift by tens of degrees); use more
-        dom = estimate_motion(traj, member, replace(config, max_pose_tracks=config.max_background_tracks), rng,
-                              refine_iterations=1)
+    if (wide := background_config(dom, config)) is not None:
+        dom = estimate_motion(traj, member, wide, rng, refine_iterations=1)
     rows = np.flatnonzero(member[traj.track] & dom.valid[traj.frame])
     f = traj.frame[rows]
     X = traj.xyz[rows].astype(float)
@@ -223,6 +219,17 @@ def camera_moves(dom, config: VisionConfig) -> bool:
     ref = R[0].T @ (p - t[0])  # the point in the background's frame
     moved = np.linalg.norm(R @ ref + t - p, axis=1)
     return bool(ang.max() >= config.camera_rotation or moved.max() >= config.camera_translation)
+
+
+def background_config(dom, config: VisionConfig) -> VisionConfig | None:
+    """The settings to pose the background again with when the camera moves (:func:`camera_moves`
+    on its first estimate ``dom``): its trajectories are short-lived, and a sample of
+    ``max_pose_tracks`` leaves mid-video frames with a handful of them (the chained poses then
+    drift by tens of degrees), so up to ``max_background_tracks`` are used. None for a static
+    camera (or when that cap is not larger)."""
+    if config.max_background_tracks > config.max_pose_tracks and camera_moves(dom, config):
+        return replace(config, max_pose_tracks=config.max_background_tracks)
+    return None
 
 
 def edge_sliders(traj: Trajectories, candidates: np.ndarray, dom, config: VisionConfig) -> np.ndarray:

@@ -6,8 +6,8 @@
       -> part motions relative to the background -> rejection (few, short-lived, static, non-rigid)
       -> merge_fragments (one part seen at two times) -> free bodies split (a hand mixed into a
          part) or rejected -> the hand rejected -> a sub-body that articulated once split off
-         (a backrest reclined on its seat) -> parts rigid to the static scene rejected
-         -> position-only parts (rotation unobservable)
+         (a backrest reclined on its seat) -> static parts rejected (moving within their noise,
+         or rigid to the static scene) -> position-only parts (rotation unobservable)
       -> Perception (parts as PoseTracks in camera0)
 
 See docs/vision.md for the method and how the hand/arm is rejected.
@@ -25,7 +25,7 @@ import numpy as np
 from kinograph.errors import KinographError
 from kinograph.kinematics import se3
 from kinograph.types import PoseTrack
-from kinograph.vision.clustering import Clustering, camera_moves, cluster_trajectories
+from kinograph.vision.clustering import Clustering, background_config, cluster_trajectories
 from kinograph.vision.config import VisionConfig
 from kinograph.vision.poses import (ClusterMotion, apply_rows, depth_sigma, estimate_motion, estimate_motion_trimmed,
                                     relative_motion)
@@ -204,20 +204,8 @@ def member_motion_snr(traj: Trajectories, members: np.ndarray, base: ClusterMoti
     come and go, moves by a few to ~15. NaN without members of ≥ ``min_obs`` observations."""
     from scipy.ndimage import median_filter
 
-    rows = np.flatnonzero(np.isin(traj.track, members))
-    f = traj.frame[rows]
-    if base is not None:
-        keep = base.valid[f]
-        rows, f = rows[keep], f[keep]
-        X = apply_rows(base.R, base.t, f, traj.xyz[rows])
-    else:
-        X = traj.xyz[rows].astype(float)
-    tid = traj.track[rows]
-    o = np.argsort(tid, kind="stable")  # rows are in frame order; keep it within each track
-    tid, X = tid[o], X[o]
-    cuts = np.flatnonzero(np.diff(tid)) + 1
     ratios = []
-    for Y in np.split(X, cuts):
+    for _, _, Y in _member_coordinates(traj, members, base):
         if len(Y) < max(min_obs, 5):
             continue
         noise = _noise_from_second_differences(Y[:-2] - 2.0 * Y[1:-1] + Y[2:])
@@ -359,31 +347,42 @@ def step_changes(traj: Trajectories, motion: ClusterMotion, members: np.ndarray,
     point of that sub-body jumps at the same time. A glitch of a few frames barely moves a mean."""
     steps = np.full(len(members), np.nan)
     when = np.full(len(members), -1, dtype=np.int64)
-    rows_all = np.flatnonzero(np.isin(traj.track, members) & motion.valid[traj.frame])
-    if not len(rows_all):
-        return steps, when
-    loc = apply_rows(motion.R, motion.t, traj.frame[rows_all], traj.xyz[rows_all], inverse=True)
-    tid = traj.track[rows_all]
-    order = np.argsort(tid, kind="stable")  # rows are in frame order within a trajectory
-    tid, loc, fr = tid[order], loc[order], traj.frame[rows_all][order]
     col = {int(t): i for i, t in enumerate(members)}
-    starts = np.searchsorted(tid, np.unique(tid))
-    ends = np.append(starts[1:], len(tid))
-    for a, b in zip(starts, ends):
-        n = b - a
+    for t, fr, L in _member_coordinates(traj, members, motion, inverse=True):
+        n = len(L)
         if n < 2 * k:
             continue
-        L = loc[a:b]
         c = np.cumsum(L, axis=0)
         s = np.arange(k, n - k + 1)  # observations before the split
         before = c[s - 1] / s[:, None]
         after = (c[-1] - c[s - 1]) / (n - s)[:, None]
         d = np.linalg.norm(before - after, axis=1)
         j = int(np.argmax(d))
-        i = col[int(tid[a])]
-        steps[i] = float(d[j])
-        when[i] = int(fr[a + s[j]])
+        steps[col[t]] = float(d[j])
+        when[col[t]] = int(fr[s[j]])
     return steps, when
+
+
+def _member_coordinates(traj: Trajectories, members: np.ndarray, motion: ClusterMotion | None,
+                        inverse: bool = False):
+    """Yield (trajectory id, frames, positions) for each member trajectory, in frame order, over
+    the frames where ``motion`` is valid, its observations moved by that motion (``inverse``:
+    into the moving body's coordinates); raw camera coordinates when ``motion`` is None."""
+    rows = np.flatnonzero(np.isin(traj.track, members))
+    f = traj.frame[rows]
+    if motion is not None:
+        keep = motion.valid[f]
+        rows, f = rows[keep], f[keep]
+        X = apply_rows(motion.R, motion.t, f, traj.xyz[rows], inverse=inverse)
+    else:
+        X = traj.xyz[rows].astype(float)
+    tid = traj.track[rows]
+    o = np.argsort(tid, kind="stable")  # rows are in frame order; keep it within each track
+    tid, f, X = tid[o], f[o], X[o]
+    cuts = np.flatnonzero(np.diff(tid)) + 1
+    for t, ff, Y in zip(np.split(tid, cuts), np.split(f, cuts), np.split(X, cuts)):
+        if len(t):
+            yield int(t[0]), ff, Y
 
 
 def split_articulated(traj: Trajectories, labels: np.ndarray, part: "Part", base: ClusterMotion, new_cluster: int,
@@ -731,8 +730,8 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
                 labels[mem[bad]] = -1
                 motions[c], kept = estimate_motion_trimmed(traj, labels == c, cfg, rng)
                 labels[(labels == c) & ~kept] = -1
-    if cfg.max_background_tracks > cfg.max_pose_tracks and camera_moves(motions[bg], cfg):
-        motions[bg] = estimate_motion(traj, labels == bg, replace(cfg, max_pose_tracks=cfg.max_background_tracks), rng)
+    if (wide := background_config(motions[bg], cfg)) is not None:
+        motions[bg] = estimate_motion(traj, labels == bg, wide, rng)
     base = motions[bg]
     rejected: list[Rejected] = []
     cands: list[Part] = []
