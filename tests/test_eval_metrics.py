@@ -217,3 +217,27 @@ def test_map_parts_rejects_a_bad_match():
     m = map_parts({"part1": _perceived(other, (0.9, -0.3, 2.0))}, {"door": door})
     assert m.mapping == {} and m.spurious == ("part1",)
     assert math.isfinite(m.errors[0]["translation_mm_median"])
+
+
+def _door_late(n=120, moving=20, swing=np.radians(40)):
+    """A door at rest for n − moving frames, then swung by ``swing`` in its last ``moving``."""
+    ang = np.r_[np.zeros(n - moving), np.linspace(0, swing, moving)]
+    q = np.stack([se3.rotvec_to_quat(np.array([0.0, 1.0, 0.0]) * a) for a in ang])
+    return PoseTrack(np.tile((0.5, 0.0, 2.0), (n, 1)), q, np.arange(n) / 30.0, None, "door", "camera0")
+
+
+def test_a_part_still_while_the_truth_moves_for_a_few_frames_is_not_that_part():
+    door = _door_late()
+    n = len(door)
+    follows = _perceived(door, (0.9, -0.3, 2.0))
+    # still all along: its median error over all frames is ~0, since the door rests 100 of 120
+    still = PoseTrack(np.tile((0.9, -0.3, 2.0), (n, 1)), np.tile([0, 0, 0, 1.0], (n, 1)), door.timestamps,
+                      None, "p", "camera0")
+    # the hand that opens it: moves the same way, twice as far
+    hand_p = follows.positions + (follows.positions - follows.positions[0])
+    hand = PoseTrack(hand_p, follows.orientations, door.timestamps, None, "p", "camera0")
+    assert map_parts({"part1": follows}, {"door": door}).mapping == {"part1": "door"}
+    for wrong in (still, hand):
+        m = map_parts({"part1": wrong}, {"door": door})
+        assert m.mapping == {}, m.errors
+        assert m.errors[0]["translation_mm_median"] < 50 < m.errors[0]["moving_translation_mm_median"]

@@ -39,8 +39,12 @@ MOVING = ("prismatic", "revolute")
 # part matching
 @dataclass(frozen=True)
 class MatchConfig:
-    """A perceived part matches its Hungarian partner only if the median motion error is at most
-    ``max_translation`` metres and ``max_rotation`` radians (see kinograph.vision.evaluate)."""
+    """A perceived part matches its Hungarian partner only if its median motion error is at most
+    ``max_translation`` metres and ``max_rotation`` radians, both over all common frames and over
+    the frames where the true part has moved most (``TrackError.moving_*``, see
+    kinograph.vision.evaluate): a part that stays still while the true part moves, or moves more
+    than it (the hand that opens it), is not that part however still both are the rest of the
+    time."""
 
     max_translation: float = 0.05
     max_rotation: float = math.radians(15.0)
@@ -70,12 +74,18 @@ def map_parts(parts: dict[str, PoseTrack], truth: dict[str, PoseTrack], config: 
     rows = []
     for e in errs:
         # a position-only part (rotation not observable) is matched on its translation alone
-        ok = e.translation_median <= config.max_translation and (math.isnan(e.rotation_median) or e.rotation_median <= config.max_rotation)
+        ok = (_within(config.max_translation, e.translation_median, e.moving_translation_median)
+              and _within(config.max_rotation, e.rotation_median, e.moving_rotation_median))
         if ok:
             mapping[e.part] = e.truth
         rows.append({**e.to_dict(), "matched": bool(ok)})
     spurious = tuple(k for k in p if k not in mapping)
     return PartMatch(mapping, spurious, tuple(rows))
+
+
+def _within(tolerance: float, *errors: float) -> bool:
+    """Every known (not NaN) error is at most ``tolerance``."""
+    return all(math.isnan(e) or e <= tolerance for e in errors)
 
 
 # ----------------------------------------------------------------------------------------------

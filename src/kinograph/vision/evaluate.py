@@ -8,6 +8,7 @@ translation |c_t − M_t c_f0| (m) and rotation angle(Q_t, rot(M_t)) (rad).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,7 +20,12 @@ from kinograph.types import PoseTrack
 
 @dataclass(frozen=True)
 class TrackError:
-    """Median and 90th-percentile errors over the common valid frames (metres, radians)."""
+    """Median and 90th-percentile errors over the common valid frames (metres, radians), and the
+    median errors over the frames where the true body has moved most (``moving_*``: the frames
+    where the true motion has carried the part's reference point at least half its 95th-percentile
+    distance, or turned it by at least half its 95th-percentile angle; NaN for a body that does
+    not translate / turn). A part that sits still while the body moves for a few frames has a
+    small overall median but not a small moving one."""
 
     part: str
     truth: str
@@ -28,6 +34,8 @@ class TrackError:
     rotation_median: float
     rotation_p90: float
     n_frames: int
+    moving_translation_median: float = float("nan")
+    moving_rotation_median: float = float("nan")
 
     def to_dict(self) -> dict:
         return {
@@ -39,6 +47,8 @@ class TrackError:
             "rotation_deg_median": None if np.isnan(self.rotation_median) else float(np.degrees(self.rotation_median)),
             "rotation_deg_p90": None if np.isnan(self.rotation_p90) else float(np.degrees(self.rotation_p90)),
             "frames": self.n_frames,
+            "moving_translation_mm_median": None if np.isnan(self.moving_translation_median) else 1000 * self.moving_translation_median,
+            "moving_rotation_deg_median": None if np.isnan(self.moving_rotation_median) else float(np.degrees(self.moving_rotation_median)),
         }
 
 
@@ -64,27 +74,46 @@ def track_error(part: PoseTrack, truth: PoseTrack) -> TrackError:
     c0 = part.positions[f0]
     pred_c = Mp + se3.rotate(Mq, np.broadcast_to(c0, (len(idx), 3)))
     et = np.linalg.norm(part.positions[idx] - pred_c, axis=1)
+    moved_t = _moving_median(et, np.linalg.norm(pred_c - c0, axis=1), 1e-3)
     if part.orientations is None:
         return TrackError(part.name, truth.name, float(np.median(et)), float(np.percentile(et, 90)),
-                          float("nan"), float("nan"), len(idx))
+                          float("nan"), float("nan"), len(idx), moved_t)
     # the part's own orientation at f0 (it should be the identity there), moved likewise
     pred_q = se3.quat_multiply(Mq, np.broadcast_to(part.orientations[f0], (len(idx), 4)))
     er = se3.quat_angle(part.orientations[idx], pred_q)
+    moved_r = _moving_median(er, se3.quat_angle(Mq, np.broadcast_to([0.0, 0.0, 0.0, 1.0], (len(idx), 4))), 1e-2)
     return TrackError(part.name, truth.name, float(np.median(et)), float(np.percentile(et, 90)),
-                      float(np.median(er)), float(np.percentile(er, 90)), len(idx))
+                      float(np.median(er)), float(np.percentile(er, 90)), len(idx), moved_t, moved_r)
+
+
+def _moving_median(err: np.ndarray, moved: np.ndarray, least: float) -> float:
+    """Median of ``err`` over the frames where ``moved`` (how far the truth has carried the
+    reference point, or turned it) is at least half its 95th percentile; NaN when that percentile
+    is below ``least`` (the body does not move that way)."""
+    top = float(np.percentile(moved, 95)) if len(moved) else 0.0
+    if not top >= least:
+        return float("nan")
+    return float(np.median(err[moved >= 0.5 * top]))
 
 
 def match_parts(parts: dict[str, PoseTrack], truth: dict[str, PoseTrack]) -> list[TrackError]:
     """One-to-one assignment of perceived parts to ground-truth parts minimising the median
-    translation error (Hungarian); returns the errors of the matched pairs."""
+    translation error — the larger of the overall and the moving-frames median (Hungarian), plus
+    a tenth of the rotation error in radians; returns the errors of the matched pairs."""
     pn, tn = list(parts), list(truth)
     if not pn or not tn:
         return []
     E = [[track_error(parts[a], truth[b]) for b in tn] for a in pn]
-    cost = np.array([[min(e.translation_median, 1e3) + 0.1 * (0.0 if np.isnan(e.rotation_median) else min(e.rotation_median, 10))
-                      for e in row] for row in E])
+    cost = np.array([[min(_worst(e.translation_median, e.moving_translation_median), 1e3)
+                      + 0.1 * min(_worst(e.rotation_median, e.moving_rotation_median, 0.0), 10) for e in row] for row in E])
     r, c = linear_sum_assignment(cost)
     return [E[i][j] for i, j in zip(r, c)]
+
+
+def _worst(*errors: float) -> float:
+    """The largest of the errors that are known (not NaN); NaN if none is."""
+    known = [e for e in errors if not math.isnan(e)]
+    return max(known) if known else float("nan")
 
 
 def label_trajectories(traj, truth: dict[str, PoseTrack], tol: float = 0.03, min_motion: float = 0.03) -> tuple[np.ndarray, list[str]]:
