@@ -90,6 +90,26 @@ def test_json_object_and_list(tmp_path):
         read_track(h)
 
 
+@pytest.mark.parametrize("text, problem", [
+    ("[[1" + "0" * 400 + ", 0, 0], [0, 0, 0], [1, 1, 1]]", "row 0: number too large"),
+    ('[[0, 0, true], [0, 0, 0], [1, 1, 1]]', "row 0: not all numbers"),
+    ('{"positions": [[0, 0, 0], [0.1, 0, 0], [0.2, 0, 0]], "timestamps": ["a", "b", "c"]}', "'timestamps': not all numbers"),
+    ('{"positions": [[0, 0, 0], [0.1, 0, 0], [0.2, 0, 0]], "timestamps": [true, false, true]}', "'timestamps': not all numbers"),
+    ('{"positions": [[0, 0, 0], [0.1, 0, 0], [0.2, 0, 0]], "timestamps": [[1], [2], [3]]}', "'timestamps': not all numbers"),
+])
+def test_json_values_that_are_not_numbers(tmp_path, text, problem):
+    f = tmp_path / "t.json"
+    f.write_text(text)
+    with pytest.raises(InputError, match=rf"t\.json: {problem}"):
+        read_track(f)
+
+
+def test_csv_with_a_byte_order_mark(tmp_path):
+    f = tmp_path / "t.csv"
+    f.write_bytes("\ufeffx,y,z\n0,0,1\n0.1,0,1\n0.2,0,1\n".encode("utf-8"))
+    assert len(read_track(f)) == 3
+
+
 def test_missing_file(tmp_path):
     with pytest.raises(InputError, match="no such file"):
         read_track(tmp_path / "nope.log")

@@ -38,7 +38,7 @@ def read_track(path: str | Path, min_poses: int = 3, max_span: float | None = MA
     if path.is_dir():
         raise InputError(f"{path}: is a directory, expected a track file")
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a spreadsheet's byte-order mark is not a column name
     except (OSError, UnicodeDecodeError) as e:
         raise InputError(f"{path}: cannot read ({e.__class__.__name__})") from None
     suffix = path.suffix.lower()
@@ -155,12 +155,26 @@ def _parse_json(path: Path, text: str):
             rows.append(row)
     else:
         raise InputError(f"{path}: expected a JSON object or list")
-    for i, r in enumerate(rows):
-        if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in r):
-            raise InputError(f"{path}: row {i}: not all numbers")
-    if ts is not None and (not isinstance(ts, list) or len(ts) != len(rows)):
-        raise InputError(f"{path}: 'timestamps' must be a list as long as 'positions'")
+    rows = [_json_numbers(path, f"row {i}", r) for i, r in enumerate(rows)]
+    if ts is not None:
+        if not isinstance(ts, list) or len(ts) != len(rows):
+            raise InputError(f"{path}: 'timestamps' must be a list as long as 'positions'")
+        ts = _json_numbers(path, "'timestamps'", ts)
     return rows, ts, list(range(1, len(rows) + 1))
+
+
+def _json_numbers(path: Path, what: str, values: list) -> list[float]:
+    """The JSON values as floats, or InputError: booleans, strings, nested lists and integers
+    too large for a float are not numbers."""
+    out = []
+    for x in values:
+        if isinstance(x, bool) or not isinstance(x, (int, float)):
+            raise InputError(f"{path}: {what}: not all numbers (got {json.dumps(x)[:40]})")
+        try:
+            out.append(float(x))
+        except OverflowError:
+            raise InputError(f"{path}: {what}: number too large ({str(x)[:20]}…)") from None
+    return out
 
 
 def _make_track(path: Path, rows, ts, lines, min_poses: int) -> PoseTrack:
