@@ -65,6 +65,28 @@ def test_three_part_chain():
     assert np.linalg.norm(v - np.dot(v, r.axis) * r.axis) < 0.02
 
 
+def test_a_position_only_part_is_never_the_frame_of_a_full_pose_one():
+    """A drawer known only by its positions beside a door with full poses: the door's orientations
+    seen from the drawer's (translating) frame would give that edge likelihood terms no other edge
+    of the drawer has, and the tree would hang the drawer off the door as a revolute joint."""
+    rng = np.random.default_rng(1)
+    n = 60
+    ang = np.linspace(0, np.radians(70), n)
+    q_door = se3.axis_angle_quat(np.tile([0.0, 0.0, 1.0], (n, 1)), ang)
+    door_p = np.array([0.0, 0.0, 1.0]) + se3.rotate(q_door, np.tile([0.5, 0.0, 0.0], (n, 1)))
+    tracks = {
+        "background": PoseTrack(np.zeros((n, 3)) + rng.normal(scale=0.002, size=(n, 3)), np.tile([0, 0, 0, 1.0], (n, 1)),
+                                name="background"),
+        "drawer": PoseTrack(np.c_[np.linspace(0, 0.3, n), np.zeros(n), np.ones(n)] + rng.normal(scale=0.002, size=(n, 3)),
+                            None, name="drawer"),
+        "door": PoseTrack(door_p + rng.normal(scale=0.002, size=(n, 3)), q_door, name="door"),
+    }
+    for order in (["background", "drawer", "door"], ["background", "door", "drawer"]):
+        g = select_structure({k: tracks[k] for k in order})
+        got = {(j.parent, j.child): j.type for j in g.joints}
+        assert got == {("background", "door"): "revolute", ("background", "drawer"): "prismatic"}, order
+
+
 def test_graph_json_shape():
     tracks, _ = chain_tracks(n=120, seed=2)
     d = select_structure(tracks).to_dict()

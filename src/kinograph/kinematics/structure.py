@@ -33,7 +33,10 @@ def _check_lengths(tracks: dict[str, PoseTrack]) -> None:
 
 
 def fit_pairs(tracks: dict[str, PoseTrack], config: FitConfig = FitConfig()) -> dict[tuple[str, str], Selection]:
-    """All models for every unordered pair, child relative to parent (parent first in ``tracks`` order).
+    """All models for every unordered pair, child relative to parent (parent first in ``tracks``
+    order, except that a position-only track is the child of a full-pose one: its frame would be
+    a translating frame, and the full-pose child's orientations in it would add likelihood terms no
+    other edge of that part has, so the edge costs would not compare).
 
     Pairs seen together in fewer than 3 frames get no entry (no edge).
     """
@@ -45,6 +48,8 @@ def fit_pairs(tracks: dict[str, PoseTrack], config: FitConfig = FitConfig()) -> 
         frames = thin_frames(list(tracks.values()), sp, sr)
     out: dict[tuple[str, str], Selection] = {}
     for a, b in combinations(tracks, 2):
+        if tracks[a].orientations is None and tracks[b].orientations is not None:
+            a, b = b, a
         rel = tracks[b].relative_to(tracks[a])
         if rel.n_valid < 3:
             continue
