@@ -1,6 +1,7 @@
 """The ``kinograph`` command. Each stage registers its commands from its own module here.
 
-Errors: any :class:`kinograph.errors.KinographError` becomes one line on stderr and exit 2.
+Errors: any :class:`kinograph.errors.KinographError` becomes one line on stderr and exit 2 (so does an
+``OSError`` the checks in :mod:`kinograph.cli.checks` did not foresee, named by its file).
 """
 
 from __future__ import annotations
@@ -59,4 +60,8 @@ def main(argv: list[str] | None = None) -> None:
             raise
     except KinographError as err:
         print(f"kinograph: {err}", file=sys.stderr)
+        sys.exit(2)
+    except OSError as err:  # a path the OS refused (disk full, permissions, ...): still one line
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"kinograph: {where}{err.strerror or err}", file=sys.stderr)
         sys.exit(2)

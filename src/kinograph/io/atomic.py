@@ -15,10 +15,37 @@ def write_text(path: str | os.PathLike, text: str) -> None:
     write_bytes(path, text.encode("utf-8"))
 
 
+def _unwritable(path: Path, err: OSError):
+    """The one-line InputError for an output path that cannot be created or written (``err`` from the OS)."""
+    from kinograph.errors import InputError
+
+    q = path
+    while not (q.exists() or q.is_symlink()) and q.parent != q:
+        q = q.parent
+    if q.exists() and not q.is_dir():
+        return InputError(f"{q}: not a directory")
+    return InputError(f"{path}: cannot write here ({err.strerror or err.__class__.__name__})")
+
+
+def _make_parent(path: Path) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise _unwritable(path.parent, e) from None
+
+
 def write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    from kinograph.errors import InputError
+
+    shown = Path(path)
+    path = shown.resolve()
+    if path.is_dir():
+        raise InputError(f"{shown}: is a directory, expected a file path")
+    _make_parent(shown)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as e:
+        raise _unwritable(shown.parent, e) from None
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
@@ -37,27 +64,47 @@ def output_dir(out: str | os.PathLike, force: bool = False) -> Iterator[Path]:
     """Yield a temporary sibling directory; on success it replaces ``out``.
 
     ``out`` that exists and is non-empty is refused unless ``force``. On an exception the
-    temporary directory is removed and ``out`` is left untouched.
+    temporary directory is removed and ``out`` is left untouched. ``out`` may be relative (``.``);
+    the current directory (or one holding it) is filled in place when empty, never replaced.
     """
     from kinograph.errors import InputError
 
-    out = Path(out)
+    shown = Path(out)
+    out = shown.resolve()  # "." or "..": a real name for the temporary sibling and the rename
     if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: exists and is not a directory")
+        raise InputError(f"{shown}: exists and is not a directory")
     if out.is_dir() and any(out.iterdir()) and not force:
-        raise InputError(f"{out}: directory is not empty (use --force to replace it)")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
-    os.chmod(tmp, 0o755)  # mkdtemp makes 0700
+        raise InputError(f"{shown}: directory is not empty (use --force to replace it)")
+    if out.parent == out:
+        raise InputError(f"{shown}: cannot replace the root directory")
+    cwd = Path.cwd().resolve()
+    in_place = out == cwd or out in cwd.parents  # renaming it away would leave the shell in a deleted directory
+    if in_place and any(out.iterdir()):
+        raise InputError(f"{shown}: is (or contains) the current directory; --force would replace it under your "
+                         f"shell (choose another output directory)")
+    _make_parent(shown)
     try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    except OSError as e:
+        raise _unwritable(shown.parent, e) from None
+    try:
+        os.chmod(tmp, 0o755)  # mkdtemp makes 0700
         yield tmp
+        if in_place:  # empty: move the results in, one atomic rename each, and drop the temporary directory
+            for entry in sorted(tmp.iterdir()):
+                os.replace(entry, out / entry.name)
+            tmp.rmdir()
+        elif out.exists():
+            old = out.with_name(f".{out.name}.old.{os.getpid()}")
+            os.replace(out, old)
+            try:
+                os.replace(tmp, out)
+            except BaseException:
+                os.replace(old, out)  # put the previous output back
+                raise
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    if out.exists():
-        old = out.with_name(f".{out.name}.old.{os.getpid()}")
-        os.replace(out, old)
-        os.replace(tmp, out)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(tmp, out)

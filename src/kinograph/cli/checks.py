@@ -1,0 +1,127 @@
+"""Checks of command-line input made before any long work starts.
+
+Every check raises :class:`kinograph.errors.InputError` (one line, exit 2 in ``kinograph.cli.main``)
+naming the option or path and the problem, so that a bad ``--out`` or ``--seed`` fails in a second
+instead of after the rendering / learning / benchmark ran (and lost its results).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Iterable
+from pathlib import Path
+
+from kinograph.errors import InputError
+
+
+def first_existing(path: Path) -> Path:
+    """``path`` itself if it exists, else its nearest existing ancestor (in the user's spelling)."""
+    q = Path(path)
+    while not (q.exists() or q.is_symlink()):
+        if q.parent == q:
+            break
+        q = q.parent
+    return q
+
+
+def _check_creatable(path: Path) -> None:
+    """``path`` (absent) can be created: its nearest existing ancestor is a writable directory."""
+    anc = first_existing(path.parent if path.exists() else path)
+    if not anc.is_dir():
+        raise InputError(f"{anc}: not a directory")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise InputError(f"{anc}: not writable (permission denied)")
+
+
+def _within(inner: Path, outer: Path) -> bool:
+    return inner == outer or outer in inner.parents
+
+
+def check_output_dir(out: Path, force: bool = False, inputs: Iterable[Path | None] = (), option: str = "--out",
+                     replaced: bool = True) -> None:
+    """An output directory that :func:`kinograph.io.atomic.output_dir` will create or replace.
+
+    Refused: a path under a regular file, an unwritable parent, a non-empty directory without
+    ``force`` (when ``replaced``), and a directory that is, or contains, one of ``inputs`` (the
+    demo / model being read: replacing it would delete the input, ``--force`` or not).
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a directory")
+    _check_creatable(out)
+    if out.exists():
+        r_out = out.resolve()
+        if replaced:
+            for inp in inputs:
+                if inp is None:
+                    continue
+                r_in = Path(inp).resolve()
+                if _within(r_in, r_out):
+                    what = "is" if r_in == r_out else "contains"
+                    raise InputError(f"{option} {out}: {what} the input {inp}; replacing it would delete the input "
+                                     f"(choose another output directory)")
+            cwd = Path.cwd().resolve()
+            if (r_out == cwd or r_out in cwd.parents) and any(out.iterdir()) and force:
+                raise InputError(f"{out}: is (or contains) the current directory; --force would replace it under "
+                                 f"your shell (choose another output directory)")
+        if r_out.parent != r_out and not os.access(r_out.parent, os.W_OK | os.X_OK):
+            raise InputError(f"{r_out.parent}: not writable (permission denied)")
+        if replaced and any(out.iterdir()) and not force:
+            raise InputError(f"{out}: directory is not empty (use --force to replace it)")
+        if not replaced and not os.access(out, os.W_OK | os.X_OK):
+            raise InputError(f"{out}: not writable (permission denied)")
+
+
+def check_output_file(path: Path | None, option: str) -> None:
+    """A file that will be written atomically (created with its parent directories)."""
+    if path is None:
+        return
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{option} {path}: is a directory, expected a file path")
+    _check_creatable(path)
+
+
+def check_readme(path: Path | None, section: str, option: str = "--readme") -> None:
+    """A README whose ``section`` a benchmark will replace at the end: readable, with the markers, writable."""
+    if path is None:
+        return
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{option} {path}: is a directory, expected a markdown file")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{option} {path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"{path}: cannot read ({e.__class__.__name__})") from None
+    start, end = f"<!-- {section}:start -->", f"<!-- {section}:end -->"
+    if start not in text or end not in text:
+        raise InputError(f"{path}: no section markers {start} … {end}")
+    _check_creatable(path)
+
+
+def check_input_dir(path: Path, what: str = "demo directory") -> None:
+    """An input directory: a regular file in its place is named as such (not 'no such directory')."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise InputError(f"{path}: is a file, expected a {what}")
+
+
+def check_seed(seed: int, option: str = "--seed") -> None:
+    if seed < 0:
+        raise InputError(f"{option}: must be a non-negative integer, got {seed}")
+
+
+def check_finite(value: float | None, option: str, low: float | None = None, high: float | None = None,
+                 low_open: bool = False) -> None:
+    """A finite number, optionally in [low, high] (``low_open``: > low)."""
+    if value is None:
+        return
+    if not math.isfinite(value):
+        raise InputError(f"{option}: must be a finite number, got {value}")
+    if low is not None and (value <= low if low_open else value < low):
+        raise InputError(f"{option}: must be {'>' if low_open else '≥'} {low:g}, got {value:g}")
+    if high is not None and value > high:
+        raise InputError(f"{option}: must be ≤ {high:g}, got {value:g}")
