@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from dataclasses import asdict, dataclass
@@ -18,6 +19,7 @@ from kinograph.types import Joint, KinematicGraph, PoseTrack
 DEFAULT_WIDTH = 640
 DEFAULT_HEIGHT = 480
 DEFAULT_FPS = 30.0
+MAX_FPS = 1000.0  # a camera frame rate; beyond it the natural-length video has tens of thousands of frames
 
 
 @dataclass(frozen=True)
@@ -84,8 +86,8 @@ def simulate(obj: str | os.PathLike, out_dir: str | os.PathLike, seed: int = 0, 
         raise InputError(f"image size {width}x{height} is too small (at least 16x16)")
     if int(width) > 4096 or int(height) > 4096:
         raise InputError(f"image size {width}x{height} is too large (at most 4096x4096)")
-    if not fps > 0:
-        raise InputError(f"fps must be positive, got {fps}")
+    if not (math.isfinite(fps) and 0 < fps <= MAX_FPS):
+        raise InputError(f"fps must be a finite number > 0 and <= {MAX_FPS:g}, got {fps}")
     if frames is not None and int(frames) < 2:
         raise InputError(f"frames must be at least 2, got {frames}")
     k = Knobs.from_kwargs(knobs)

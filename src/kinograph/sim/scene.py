@@ -50,10 +50,20 @@ class Knobs:
         if bad:
             raise InputError(f"unknown knob(s) {', '.join(bad)}; known: {', '.join(names)}")
         k = cls(**kw)
-        if (k.depth_noise < 0 or k.rgb_noise < 0 or k.clutter < 0 or k.tag_size < 0 or k.light <= 0 or k.distance < 0
-                or k.camera_motion < 0):
-            raise InputError("knobs depth_noise, rgb_noise, clutter, tag_size, distance, camera_motion must be >= 0 "
-                             "and light > 0")
+        for f in fields(cls):
+            v = getattr(k, f.name)
+            if isinstance(v, bool) or v is None:
+                continue
+            if not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise InputError(f"knob {f.name}={v!r}: must be a finite number")
+        for name in ("depth_noise", "rgb_noise", "clutter", "tag_size", "distance", "camera_motion"):
+            if getattr(k, name) < 0:
+                raise InputError(f"knob {name}={getattr(k, name)}: must be >= 0")
+        if k.light <= 0:
+            raise InputError(f"knob light={k.light}: must be > 0")
+        if k.elevation is not None and not -89.0 <= k.elevation <= 89.0:
+            raise InputError(f"knob elevation={k.elevation}: must be within -89 … 89 degrees (the camera looks at the "
+                             f"object from above or below, not straight down)")
         return k
 
 
