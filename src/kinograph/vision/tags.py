@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from kinograph.errors import InputError
 from kinograph.kinematics import se3
 from kinograph.types import PoseTrack
 from kinograph.vision.geometry import Intrinsics
@@ -284,6 +285,27 @@ class TagGraph:
         }
 
 
+MIN_TAG_PX = 20  # roughly: a 36h11 tag (8 x 8 cells with its border) needs ~2-3 px a cell to decode
+
+
+class NoTagsError(InputError):
+    """No AprilTag was tracked in a demo: the AprilTag graph G* cannot be built."""
+
+
+def why_no_tags(tt: TagTracks, gt, demo) -> str:
+    """Why no tag track came out of :func:`track_tags`, in one clause."""
+    T = tt.n_frames
+    if gt is not None and not gt.tags:
+        return f"no AprilTag on any part (groundtruth.json lists none; {T} frames)"
+    if tt.detections:
+        seen = ", ".join(f"tag{i} in {n}" for i, n in sorted(tt.detections.items()))
+        return f"AprilTag 36h11 detected in too few frames to track ({seen} of {T}; a tag needs >= 3)"
+    cam = getattr(demo, "camera", None)
+    size = f" at {cam.width}x{cam.height}" if cam is not None else ""
+    return (f"no AprilTag 36h11 detected on any part in {T} frames{size} (a tag must be about {MIN_TAG_PX} px "
+            f"across or more, unoccluded and in focus)")
+
+
 def tag_graph(demo, config=None, progress: Callable[[int, int], None] | None = None) -> TagGraph:
     """Detect and track every tag, then run vision-only structure selection
     (:func:`kinograph.kinematics.select_structure`) over ``world`` (the static scene: identity
@@ -299,6 +321,8 @@ def tag_graph(demo, config=None, progress: Callable[[int, int], None] | None = N
             parts[t.id] = t.part
     tt = track_tags(demo, sizes, progress)
     T = tt.n_frames
+    if not tt.tracks:
+        raise NoTagsError(f"{getattr(demo, 'path', 'demo')}: {why_no_tags(tt, gt, demo)}")
     ts = np.arange(T) / float(getattr(demo.camera, "fps", 30.0) or 30.0)
     tracks = {"world": PoseTrack(np.zeros((T, 3)), np.tile([0.0, 0.0, 0.0, 1.0], (T, 1)), ts, None, "world", "camera0")}
     for i, tr in tt.tracks.items():
