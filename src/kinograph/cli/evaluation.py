@@ -34,15 +34,31 @@ def bench(
     the AprilTag graph G*, printed beside the paper's numbers and written as markdown, JSON and PNG."""
     if ctx.invoked_subcommand is not None:
         return
+    from kinograph.cli.checks import check_output_dir, check_output_file, check_readme, check_seed
+    from kinograph.errors import InputError
+
     if preset is None:
+        given = _given_options(ctx)
+        if given:
+            raise InputError(f"bench: {given[0]} needs --preset paper|mini (or a subcommand: "
+                             f"{', '.join(sorted(bench_app_commands()))})")
         typer.echo(ctx.get_help())
         raise typer.Exit(0)
     from rich.progress import TextColumn
 
     from kinograph.eval.paper import (BenchConfig, ensure_dataset, find_demos, parse_groundings, rich_tables,
                                       run_paper_bench, write_outputs)
+    from kinograph.sim.dataset import jobs_for
 
-    chosen = parse_groundings(groundings)  # bad values fail before any long work
+    # bad values fail before any long work (the outputs are written at the end, after the benchmark)
+    chosen = parse_groundings(groundings)
+    check_seed(seed)
+    jobs_for(preset, seed)  # the preset name
+    if data is not None and data.exists() and not data.is_dir():
+        raise InputError(f"--data {data}: is a file, expected a dataset directory")
+    check_output_dir(out, replaced=False)
+    check_output_file(json_out, "--json")
+    check_readme(readme, "bench-paper")
     con = console()
     err = console(stderr=True)
     t0 = time.perf_counter()
@@ -94,6 +110,21 @@ def bench(
     con.print("wrote " + ", ".join(str(f) for f in files.values()))
 
 
+def _given_options(ctx: typer.Context) -> list[str]:
+    """The options of ``ctx`` given on the command line (not defaulted), as their flags."""
+    given = []
+    for param in ctx.command.params:
+        src = ctx.get_parameter_source(param.name)  # typer's own click: compare by name
+        if src is not None and getattr(src, "name", "DEFAULT") not in ("DEFAULT", "DEFAULT_MAP"):
+            given.append(max(param.opts, key=len))
+    return given
+
+
+def bench_app_commands() -> list[str]:
+    """Names of the ``kinograph bench`` subcommands."""
+    return [c.name or c.callback.__name__ for c in bench_app.registered_commands]
+
+
 def _progress(err, enabled: bool, *extra):
     """The bench's transient progress bars on stderr (description, bar, n/N, elapsed, extra columns)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -140,14 +171,19 @@ def bench_seeds(
     from kinograph.io.atomic import write_text
     from kinograph.sim.dataset import jobs_for
 
+    from kinograph.cli.checks import check_output_dir, check_readme, check_seed
+
     try:
         seed_list = [int(x) for x in seeds.split(",") if x.strip()]
     except ValueError:
         raise InputError(f"--seeds: expected comma-separated integers, got {seeds!r}") from None
     if not seed_list:
         raise InputError("--seeds: give at least one seed")
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: exists and is not a directory")
+    for s in seed_list:
+        check_seed(s, "--seeds")
+    jobs_for(preset, 0)  # the preset name
+    check_output_dir(out, replaced=False)
+    check_readme(readme, "bench-seeds")
     con = console()
     err = console(stderr=True)
     t0 = time.perf_counter()

@@ -14,6 +14,8 @@ from rich.table import Table
 
 from kinograph.cli import app, bench_app, console as make_console
 
+MIN_FIT_POSES = 3  # the fewest valid poses kinograph.kinematics fits a model to
+
 SIGMA_POS_HELP = "Position noise σ in metres (default 0.01; 'auto' estimates it from the track)."
 SIGMA_ROT_HELP = "Orientation noise σ in radians (default 0.05; 'auto' estimates it from the track)."
 UP_HELP = ("The vertical (against gravity) in the tracks' frame, e.g. 0,0,1: each model is also fitted with "
@@ -89,8 +91,10 @@ def fit(
     Each file is one track (the motion of a part relative to a static frame). Axes and origins are in
     the file's frame; ranges in metres (prismatic) or radians (revolute; degrees in the table).
     """
+    from kinograph.cli.checks import check_seed
     from kinograph.kinematics import FitConfig, fit_all
 
+    check_seed(seed)
     cfg = FitConfig(
         sigma_pos=_sigma(sigma_pos, FitConfig.sigma_pos, "--sigma-pos"),
         sigma_rot=_sigma(sigma_rot, FitConfig.sigma_rot, "--sigma-rot"),
@@ -175,6 +179,9 @@ def structure(
     from kinograph.errors import InputError
     from kinograph.kinematics import FitConfig, select_structure
 
+    from kinograph.cli.checks import check_seed
+
+    check_seed(seed)
     if len(files) < 2:
         raise InputError("structure needs at least 2 track files (one per part)")
     cfg = FitConfig(
@@ -225,12 +232,22 @@ def bench_fit(
     readme: Optional[Path] = typer.Option(None, "--readme", help="Replace the bench-fit section of this README."),
 ) -> None:
     """Speed, memory and real-data accuracy of model fitting (all three models per track)."""
+    from kinograph.cli.checks import check_output_file, check_readme
+    from kinograph.errors import InputError
     from kinograph.eval.bench_fit import run_bench_fit
 
     try:
         ns = [int(x) for x in sizes.split(",") if x.strip()]
     except ValueError:
-        from kinograph.errors import InputError
-
         raise InputError(f"--sizes: expected comma-separated integers, got {sizes!r}") from None
+    if not ns:
+        raise InputError("--sizes: give at least one track length")
+    if min(ns) < MIN_FIT_POSES:
+        raise InputError(f"--sizes: every track length must be at least {MIN_FIT_POSES} poses (a fit needs them), "
+                         f"got {min(ns)}")
+    if repeats < 1:
+        raise InputError(f"--repeats: must be at least 1, got {repeats}")
+    # the outputs are written after minutes of timing: check them first
+    check_output_file(json_out, "--json")
+    check_readme(readme, "bench-fit")
     run_bench_fit(ns, repeats, json_out, make_console(), readme)

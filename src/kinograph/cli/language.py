@@ -48,8 +48,12 @@ def ground(
     """Parse captions and ground each motion verb to a kinematic type (prismatic / revolute / ambiguous)."""
     from kinograph.language import make_grounder
 
+    from kinograph.cli.checks import check_finite
+
     if (caption is None) == (file is None):
         raise InputError("ground: give either a CAPTION or --file F (not both, not neither)")
+    check_finite(margin, "--margin", low=0.0)
+    check_finite(temperature, "--temperature", low=0.0, low_open=True)
     items = _read_captions(file) if file is not None else [(0, caption or "")]
     g = make_grounder(grounder, backend, margin, temperature)
     results = []
@@ -125,6 +129,10 @@ def bench_language(
     from kinograph.language import evaluation as ev
     from kinograph.language import make_grounder
 
+    from kinograph.cli.checks import check_finite
+
+    for m in margin:
+        check_finite(m, "--margin", low=0.0)
     con = _console()
     out: dict = {}
     if calibrate:

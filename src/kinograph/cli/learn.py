@@ -53,6 +53,18 @@ def _pick_caption(demo, caption: Optional[str], captions_file: Optional[Path]) -
     return demo.captions[0] if demo.captions else None
 
 
+def check_learn_options(language: str, backend: str) -> None:
+    """--language / --backend, checked before any rendering or vision."""
+    from kinograph.errors import InputError
+    from kinograph.language.embeddings import BACKENDS
+    from kinograph.pipeline import LANGUAGE_MODES
+
+    if language not in LANGUAGE_MODES:
+        raise InputError(f"--language: expected one of {', '.join(LANGUAGE_MODES)}, got {language!r}")
+    if language in ("hard", "soft") and backend not in BACKENDS:
+        raise InputError(f"--backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
+
+
 def _learn_options(language: str, backend: str, up: str | None):
     """LearnOptions for ``--up``: None / ``auto`` = estimated from depth, ``none`` = axes free,
     ``X,Y,Z`` = the given vertical in camera0 (e.g. from the robot's IMU)."""
@@ -88,10 +100,14 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
     from kinograph.export.overlay import overlay_png
     from kinograph.export.replay import replay_error
     from kinograph.fusion import caption_report
+    from kinograph.cli.checks import check_input_dir, check_output_dir
     from kinograph.io.atomic import output_dir, write_bytes
     from kinograph.io.demo import Demo
     from kinograph.pipeline import learn
 
+    check_learn_options(language, backend)
+    check_input_dir(demo_path)
+    check_output_dir(out, force, inputs=[demo_path, captions_file])
     opts = _learn_options(language, backend, up)
     demo = Demo.open(demo_path)
     text = _pick_caption(demo, caption, captions_file)
@@ -189,9 +205,24 @@ def demo(
     from kinograph.eval.compare import compare
     from kinograph.sim import simulate
 
+    from kinograph.cli.checks import check_output_dir, check_seed
+    from kinograph.sim import builtin_names
+
     console = make_console()
+    # every option is checked before the rendering starts: a bad one leaves nothing behind
+    check_seed(seed)
+    check_learn_options(language, "glove")
+    if object not in builtin_names() and not Path(object).is_file():
+        raise InputError(f"--object: unknown object {object!r}; built-ins: {', '.join(builtin_names())}")
+    if frames is not None and frames < 2:
+        raise InputError(f"--frames: must be at least 2, got {frames}")
+    if not (16 <= width <= 4096 and 16 <= height <= 4096):
+        raise InputError(f"--width/--height: image size {width}x{height} must be between 16x16 and 4096x4096")
+    check_output_dir(out, replaced=False)
     if out.exists() and any(out.iterdir()) and not force:
         raise InputError(f"{out}: directory is not empty (use --force to replace it)")
+    for sub in ("demo", "learned"):
+        check_output_dir(out / sub, force=True)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     with console.status(f"rendering a narrated {object} demonstration ({width}×{height})…"):

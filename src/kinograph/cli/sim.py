@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 from pathlib import Path
 from typing import Optional
@@ -38,7 +39,22 @@ def _parse_knobs(items: list[str] | None) -> dict:
                 out[k] = float(v)
         except ValueError:
             raise InputError(f"--knob {k}={v!r}: not a valid {t}") from None
+        if isinstance(out[k], float) and not math.isfinite(out[k]):
+            raise InputError(f"--knob {k}={v}: must be a finite number")
+    Knobs.from_kwargs(out)  # ranges, before anything is rendered
     return out
+
+
+def _check_image(width: int, height: int, frames: int | None, fps: float | None = None) -> None:
+    """--width/--height/--frames/--fps, checked before any output or progress bar."""
+    from kinograph.sim.core import MAX_FPS
+
+    if not (16 <= width <= 4096 and 16 <= height <= 4096):
+        raise InputError(f"--width/--height: image size {width}x{height} must be between 16x16 and 4096x4096")
+    if frames is not None and frames < 2:
+        raise InputError(f"--frames: must be at least 2, got {frames}")
+    if fps is not None and not (math.isfinite(fps) and 0 < fps <= MAX_FPS):
+        raise InputError(f"--fps: must be a finite number > 0 and <= {MAX_FPS:g}, got {fps:g}")
 
 
 @app.command()
@@ -57,10 +73,19 @@ def simulate(
                                                                   "--knob depth_noise=0 --knob hand=false); see docs/sim.md."),
 ) -> None:
     """Render a narrated RGB-D demonstration of an articulated object into a demo directory."""
-    from kinograph.sim import simulate as _simulate
+    from kinograph.cli.checks import check_output_dir, check_output_file, check_seed
+    from kinograph.sim import builtin_names, simulate as _simulate
 
+    check_seed(seed)
+    _check_image(width, height, frames, fps)
+    knobs = _parse_knobs(knob)
+    model = None if object in builtin_names() else Path(object)
+    if model is not None and model.is_dir():
+        raise InputError(f"{model}: is a directory, expected a built-in object name or an MJCF .xml / URDF .urdf file")
+    check_output_dir(out, force, inputs=[model])
+    check_output_file(preview, "--preview")
     res = _simulate(object, out, seed=seed, frames=frames, width=width, height=height, fps=fps, force=force,
-                    preview=preview, **_parse_knobs(knob))
+                    preview=preview, **knobs)
     typer.echo(f"{res.path}: {res.n_frames} frames, {res.n_parts} part(s), {res.total_s:.1f} s")
     typer.echo(f"  caption: {res.captions[0]}")
     if preview is not None:
@@ -81,11 +106,16 @@ def dataset(
     """Render a benchmark set of demonstrations (the paper's 28 videos with --preset paper)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+    from kinograph.cli.checks import check_output_dir, check_seed
     from kinograph.sim.dataset import build_dataset, jobs_for
 
+    # every check before drawing the progress bar
+    check_seed(seed)
     n = len(jobs_for(preset, seed))
-    if out.is_dir() and any(out.iterdir()) and not force:  # fail before drawing the progress bar
-        raise InputError(f"{out}: directory is not empty (use --force to replace it)")
+    if workers < 1:
+        raise InputError(f"--workers: must be at least 1, got {workers}")
+    _check_image(width, height, frames)
+    check_output_dir(out, force)
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()) as bar:
         task = bar.add_task("rendering", total=n)
 

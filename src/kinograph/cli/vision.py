@@ -53,6 +53,7 @@ def perceive(
     the background and the hand/arm are not parts. Poses are in camera0 (the first image's camera
     frame), relative to the background.
     """
+    from kinograph.cli.checks import check_input_dir, check_output_dir, check_seed
     from kinograph.errors import InputError
     from kinograph.io.atomic import output_dir, write_text
     from kinograph.io.demo import Demo
@@ -61,11 +62,22 @@ def perceive(
 
     if detector not in ("shi-tomasi", "fast", "orb"):
         raise InputError(f"--detector: unknown detector {detector!r} (shi-tomasi, fast, orb)")
+    check_seed(seed)
+    if video and out is None:
+        raise InputError("--video: needs --out DIR (overlay.mp4 is written there)")
+    check_input_dir(demo)
+    if out is not None:
+        check_output_dir(out, force, inputs=[demo])
     d = Demo.open(demo)
     cfg = VisionConfig(detector=detector, max_features=max_features, seed=seed)
     ctx, cb = _progress("perceive", progress)
     with ctx:
         p = run(d, cfg, progress=cb, stop=frames)
+    if p.n_parts == 0:  # the same line and exit status as `kinograph learn` on this scene
+        from kinograph.errors import NoPartsError
+        from kinograph.vision.pipeline import why_no_parts
+
+        raise NoPartsError(f"{d.path}: no moving part found: {why_no_parts(p, cfg)}")
     doc = perception_to_dict(p, with_tracks=True)
     doc["demo"] = str(demo)
     if out is not None:
@@ -84,10 +96,6 @@ def perceive(
     con = Console()
     con.print(f"[bold]{demo}[/]: {p.n_frames} frames, {p.trajectories.n_tracks} trajectories, "
               f"N_v = [bold]{p.n_parts}[/] part(s)")
-    if p.n_parts == 0:
-        from kinograph.vision.pipeline import why_no_parts
-
-        con.print(f"[yellow]no part: {why_no_parts(p, cfg)}[/]")
     t = Table("part", "trajectories", "frames seen", "max motion [m]", "max rotation [deg]", "rigid rms [mm]")
     import math
 
@@ -114,9 +122,11 @@ def tags(
     """The ground-truth path of the paper: detect AprilTags (36h11), estimate each tag's pose per
     frame (corners + a plane fitted to the depth inside the tag), and select the kinematic
     structure from the tag tracks: the AprilTag graph G*. The static scene is the part 'world'."""
+    from kinograph.cli.checks import check_input_dir
     from kinograph.io.demo import Demo
     from kinograph.vision.tags import tag_graph
 
+    check_input_dir(demo)
     d = Demo.open(demo)
     ctx, cb = _progress("tags", progress)
     with ctx:
