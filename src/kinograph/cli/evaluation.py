@@ -38,7 +38,7 @@ def bench(
     from kinograph.errors import InputError
 
     if preset is None:
-        given = _given_options(ctx)
+        given = [g for g in _given_options(ctx) if g != "--progress"]  # display only: help as before
         if given:
             raise InputError(f"bench: {given[0]} needs --preset paper|mini (or a subcommand: "
                              f"{', '.join(sorted(bench_app_commands()))})")
