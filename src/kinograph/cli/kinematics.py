@@ -16,7 +16,8 @@ from kinograph.cli import app, bench_app, console as make_console
 
 MIN_FIT_POSES = 3  # the fewest valid poses kinograph.kinematics fits a model to
 
-SIGMA_POS_HELP = "Position noise σ in metres (default 0.01; 'auto' estimates it from the track)."
+SIGMA_POS_HELP = ("Position noise σ in metres (default 0.01; 'auto' estimates the sensor noise from the track — "
+                  "for ideal joints: real paths deviate from one by more, and 'auto' types real drawers revolute).")
 SIGMA_ROT_HELP = "Orientation noise σ in radians (default 0.05; 'auto' estimates it from the track)."
 UP_HELP = ("The vertical (against gravity) in the tracks' frame, e.g. 0,0,1: each model is also fitted with "
            "its axis held parallel / perpendicular to it and the BIC chooses (default: axes free).")
