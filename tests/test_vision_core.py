@@ -197,3 +197,47 @@ def test_pose_tracks_of_short_overlapping_trajectories():
         c = m.centroid
         pred = Rm @ (c - t0) + t  # centroid carried by the true motion
         assert np.linalg.norm(m.R[f] @ c + m.t[f] - pred) < 0.01
+
+
+def _door_seen_by_its_hinge_edge_across_a_gap(rng):
+    """A door turning about the vertical line x = 0, z = 2 (camera frame; y is the line), 90
+    frames: spread door features seen in frames 0–19, features on its hinge edge (1 cm from the
+    axis, along it) in frames 0–19 and 60–89, new spread features in frames 60–89; nothing in
+    3-D in frames 20–59 while it swings from 20° to 60°."""
+    T = 90
+    ang = np.radians(np.r_[np.linspace(0, 20, 20), np.linspace(20, 60, 40), np.full(30, 60.0)])
+    axis_pt = np.array([0.0, 0.0, 2.0])
+    early = np.c_[rng.uniform(0.2, 0.8, 12), rng.uniform(-0.8, 0.8, 12), np.zeros(12)]
+    edge = np.c_[np.full(6, 0.01), np.linspace(-0.8, 0.8, 6), np.zeros(6)]
+    late = np.c_[rng.uniform(0.2, 0.8, 12), rng.uniform(-0.8, 0.8, 12), np.zeros(12)]
+    groups = [(early, range(0, 20)), (edge, list(range(0, 20)) + list(range(60, T))), (late, range(60, T))]
+    rows = []
+    tid = 0
+    for pts, frames in groups:
+        for p in pts:
+            for f in frames:
+                x = rot_y(ang[f]) @ p + axis_pt + rng.normal(0, 0.001, 3)
+                rows.append((f, tid, x))
+            tid += 1
+    rows.sort(key=lambda r: r[0])
+    fr = np.array([r[0] for r in rows], np.int32)
+    tr = np.array([r[1] for r in rows], np.int32)
+    X = np.array([r[2] for r in rows], np.float32)
+    return Trajectories(fr, tr, X, np.zeros((len(fr), 2), np.float32), T, tid), ang
+
+
+@pytest.mark.parametrize("max_gap", [30, 10_000])
+def test_no_pose_is_carried_across_a_gap_by_features_on_a_line(max_gap):
+    """The hinge-edge features alone cannot show the door's turn during the gap: registering
+    frame 60 from them would keep the rotation of frame 19 (20° instead of 60°), and the features
+    found after the gap would inherit the error. With the guard those frames stay unposed."""
+    traj, ang = _door_seen_by_its_hinge_edge_across_a_gap(np.random.default_rng(0))
+    m = estimate_motion(traj, np.ones(traj.n_tracks, bool), VisionConfig(max_pose_gap=max_gap))
+    assert m.valid[:20].all()
+    errs = [np.degrees(abs(se3.quat_angle(se3.matrix_to_quat(m.R[f]), se3.matrix_to_quat(rot_y(ang[f])))))
+            for f in np.flatnonzero(m.valid)]
+    if max_gap == 30:
+        assert not m.valid[60:].any()
+        assert max(errs) < 1.0
+    else:  # without the guard the later frames are posed, about 40° wrong
+        assert m.valid[60:].all() and max(errs) > 20.0

@@ -191,3 +191,14 @@ def ransac_kabsch(
         r = np.linalg.norm(P @ Rb.T + tb - Q, axis=1)
         inl = r < threshold
     return Rb, tb, inl
+
+
+def line_direction(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Principal direction of a point set and its second principal spread (std, m): a small
+    spread means the points lie on a line along that direction."""
+    P = np.asarray(points, dtype=float)
+    if len(P) < 3:
+        return np.array([1.0, 0.0, 0.0]), 0.0
+    P = P - P.mean(axis=0)
+    w, V = np.linalg.eigh(P.T @ P / len(P))
+    return V[:, -1], float(np.sqrt(max(w[-2], 0.0)))

@@ -30,6 +30,7 @@ from kinograph.vision.config import VisionConfig
 from kinograph.vision.poses import (ClusterMotion, apply_rows, depth_sigma, estimate_motion, estimate_motion_trimmed,
                                     relative_motion)
 from kinograph.vision.fragments import merge_fragments
+from kinograph.vision.geometry import line_direction
 from kinograph.vision.refine import refine_clusters
 from kinograph.vision.tracking import FeatureTracker, Trajectories
 
@@ -638,17 +639,6 @@ def follower_spread(h: ClusterMotion, p: ClusterMotion) -> tuple[float, float, i
     spread = float(np.percentile(np.linalg.norm(P - np.median(P, axis=0), axis=1), 90))
     rot = float(np.percentile(se3.quat_angle(Q, Q[len(Q) // 2]), 90))
     return spread, rot, n
-
-
-def line_direction(points: np.ndarray) -> tuple[np.ndarray, float]:
-    """Principal direction of a point set and its second principal spread (std, m): a small
-    spread means the points lie on a line along that direction."""
-    P = np.asarray(points, dtype=float)
-    if len(P) < 3:
-        return np.array([1.0, 0.0, 0.0]), 0.0
-    P = P - P.mean(axis=0)
-    w, V = np.linalg.eigh(P.T @ P / len(P))
-    return V[:, -1], float(np.sqrt(max(w[-2], 0.0)))
 
 
 def rotation_unobservable(part: "Part", cfg: VisionConfig) -> bool:

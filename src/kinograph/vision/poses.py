@@ -16,7 +16,7 @@ import numpy as np
 
 from kinograph.kinematics import se3
 from kinograph.vision.config import VisionConfig
-from kinograph.vision.geometry import ransac_kabsch
+from kinograph.vision.geometry import line_direction, ransac_kabsch
 from kinograph.vision.tracking import Trajectories
 
 
@@ -195,6 +195,12 @@ def estimate_motion(
             Q = X[k]
             vf = np.flatnonzero(valid)
             g = int(vf[np.argmin(np.abs(vf - f))])
+            if abs(f - g) > cfg.max_pose_gap and line_direction(P)[1] < 0.5 * cfg.line_width:
+                # across a gap, features on a line (a door's hinge edge) do not show the rotation
+                # about it: the prior would carry the pose from before the gap over, and every
+                # feature found after it would inherit that error. Wait for more known features.
+                tried_at[f] = count[f]
+                continue
             Rf, tf, inl = ransac_kabsch(P, Q, rng, thr_all[a:b][k], cfg.ransac_iterations, init=(R[g], t[g]),
                                         prior_radius=cfg.rotation_prior_radius)
             if inl.sum() < need:
@@ -233,6 +239,12 @@ def estimate_motion(
                 continue
             vf = np.flatnonzero(valid)
             g = int(vf[np.argmin(np.abs(vf - f))])
+            if abs(f - g) > cfg.max_pose_gap and line_direction(P)[1] < 0.5 * cfg.line_width:
+                # across a gap, features on a line (a door's hinge edge) do not show the rotation
+                # about it: the prior would carry the pose from before the gap over, and every
+                # feature found after it would inherit that error. Wait for more known features.
+                tried_at[f] = count[f]
+                continue
             Rf, tf, inl = ransac_kabsch(canon[ids[k]], X_all[a:b][k], rng, thr_all[a:b][k], cfg.ransac_iterations,
                                         init=(R[g], t[g]), prior_radius=cfg.rotation_prior_radius)
             if inl.sum() >= need:
