@@ -45,6 +45,16 @@ class LearnResult:
     up: tuple[float, float, float] | None = None  # the vertical the joint models held axes to (camera0)
 
 
+def check_options(options: LearnOptions) -> None:
+    """The language mode and (for the embedding grounders) the backend are known ones."""
+    from kinograph.language.embeddings import BACKENDS
+
+    if options.language not in LANGUAGE_MODES:
+        raise KinographError(f"--language: expected one of {', '.join(LANGUAGE_MODES)}, got {options.language!r}")
+    if options.language in ("hard", "soft") and options.backend not in BACKENDS:
+        raise KinographError(f"--backend: expected one of {', '.join(BACKENDS)}, got {options.backend!r}")
+
+
 def learn(
     demo: Demo,
     caption: str | None = None,
@@ -53,8 +63,7 @@ def learn(
     perception: Perception | None = None,
 ) -> LearnResult:
     """Learn the kinematic graph of the object moved in ``demo`` (narrated by ``caption``)."""
-    if options.language not in LANGUAGE_MODES:  # fail before the long vision step
-        raise KinographError(f"--language: expected one of {', '.join(LANGUAGE_MODES)}, got {options.language!r}")
+    check_options(options)                                                         # before the long vision step
     perception = perception or perceive(demo, options.vision, progress)             # D_v
     if perception.n_parts == 0:
         raise NoPartsError(f"{demo.path}: no moving part found: {why_no_parts(perception, options.vision)}")

@@ -54,15 +54,10 @@ def _pick_caption(demo, caption: Optional[str], captions_file: Optional[Path]) -
 
 
 def check_learn_options(language: str, backend: str) -> None:
-    """--language / --backend, checked before any rendering or vision."""
-    from kinograph.errors import InputError
-    from kinograph.language.embeddings import BACKENDS
-    from kinograph.pipeline import LANGUAGE_MODES
+    """--language / --backend, checked before any rendering or vision (kinograph.pipeline.check_options)."""
+    from kinograph.pipeline import LearnOptions, check_options
 
-    if language not in LANGUAGE_MODES:
-        raise InputError(f"--language: expected one of {', '.join(LANGUAGE_MODES)}, got {language!r}")
-    if language in ("hard", "soft") and backend not in BACKENDS:
-        raise InputError(f"--backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
+    check_options(LearnOptions(language=language, backend=backend))
 
 
 def _learn_options(language: str, backend: str, up: str | None):
