@@ -226,11 +226,12 @@ def _door_seen_by_its_hinge_edge_across_a_gap(rng):
     return Trajectories(fr, tr, X, np.zeros((len(fr), 2), np.float32), T, tid), ang
 
 
-@pytest.mark.parametrize("max_gap", [30, 10_000])
+@pytest.mark.parametrize("max_gap", [30, 0])
 def test_no_pose_is_carried_across_a_gap_by_features_on_a_line(max_gap):
     """The hinge-edge features alone cannot show the door's turn during the gap: registering
     frame 60 from them would keep the rotation of frame 19 (20° instead of 60°), and the features
-    found after the gap would inherit the error. With the guard those frames stay unposed."""
+    found after the gap would inherit the error. With the guard (max_pose_gap 30; off by default)
+    those frames stay unposed."""
     traj, ang = _door_seen_by_its_hinge_edge_across_a_gap(np.random.default_rng(0))
     m = estimate_motion(traj, np.ones(traj.n_tracks, bool), VisionConfig(max_pose_gap=max_gap))
     assert m.valid[:20].all()
@@ -239,5 +240,5 @@ def test_no_pose_is_carried_across_a_gap_by_features_on_a_line(max_gap):
     if max_gap == 30:
         assert not m.valid[60:].any()
         assert max(errs) < 1.0
-    else:  # without the guard the later frames are posed, about 40° wrong
+    else:  # without the guard (the default) the later frames are posed, about 40° wrong
         assert m.valid[60:].all() and max(errs) > 20.0

@@ -202,6 +202,7 @@ def demo(
 
     from kinograph.cli.checks import check_output_dir, check_seed
     from kinograph.sim import builtin_names
+    from kinograph.sim.core import check_render_settings
 
     console = make_console()
     # every option is checked before the rendering starts: a bad one leaves nothing behind
@@ -209,10 +210,7 @@ def demo(
     check_learn_options(language, "glove")
     if object not in builtin_names() and not Path(object).is_file():
         raise InputError(f"--object: unknown object {object!r}; built-ins: {', '.join(builtin_names())}")
-    if frames is not None and frames < 2:
-        raise InputError(f"--frames: must be at least 2, got {frames}")
-    if not (16 <= width <= 4096 and 16 <= height <= 4096):
-        raise InputError(f"--width/--height: image size {width}x{height} must be between 16x16 and 4096x4096")
+    check_render_settings(width, height, frames)
     check_output_dir(out, replaced=False)
     if out.exists() and any(out.iterdir()) and not force:
         raise InputError(f"{out}: directory is not empty (use --force to replace it)")

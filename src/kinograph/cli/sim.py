@@ -45,18 +45,6 @@ def _parse_knobs(items: list[str] | None) -> dict:
     return out
 
 
-def _check_image(width: int, height: int, frames: int | None, fps: float | None = None) -> None:
-    """--width/--height/--frames/--fps, checked before any output or progress bar."""
-    from kinograph.sim.core import MAX_FPS
-
-    if not (16 <= width <= 4096 and 16 <= height <= 4096):
-        raise InputError(f"--width/--height: image size {width}x{height} must be between 16x16 and 4096x4096")
-    if frames is not None and frames < 2:
-        raise InputError(f"--frames: must be at least 2, got {frames}")
-    if fps is not None and not (math.isfinite(fps) and 0 < fps <= MAX_FPS):
-        raise InputError(f"--fps: must be a finite number > 0 and <= {MAX_FPS:g}, got {fps:g}")
-
-
 @app.command()
 def simulate(
     object: str = typer.Argument(..., help="Built-in object name (door, chair, refrigerator, microwave, drawer, "
@@ -75,9 +63,10 @@ def simulate(
     """Render a narrated RGB-D demonstration of an articulated object into a demo directory."""
     from kinograph.cli.checks import check_output_dir, check_output_file, check_seed
     from kinograph.sim import builtin_names, simulate as _simulate
+    from kinograph.sim.core import check_render_settings
 
     check_seed(seed)
-    _check_image(width, height, frames, fps)
+    check_render_settings(width, height, frames, fps)
     knobs = _parse_knobs(knob)
     model = None if object in builtin_names() else Path(object)
     if model is not None and model.is_dir():
@@ -107,6 +96,7 @@ def dataset(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from kinograph.cli.checks import check_output_dir, check_seed
+    from kinograph.sim.core import check_render_settings
     from kinograph.sim.dataset import build_dataset, jobs_for
 
     # every check before drawing the progress bar
@@ -114,7 +104,7 @@ def dataset(
     n = len(jobs_for(preset, seed))
     if workers < 1:
         raise InputError(f"--workers: must be at least 1, got {workers}")
-    _check_image(width, height, frames)
+    check_render_settings(width, height, frames)
     check_output_dir(out, force)
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()) as bar:
         task = bar.add_task("rendering", total=n)

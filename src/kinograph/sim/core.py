@@ -22,6 +22,19 @@ DEFAULT_FPS = 30.0
 MAX_FPS = 1000.0  # a camera frame rate; beyond it the natural-length video has tens of thousands of frames
 
 
+def check_render_settings(width: int, height: int, frames: int | None = None, fps: float | None = None) -> None:
+    """Image size 16x16 … 4096x4096, at least 2 frames, a finite fps in (0, MAX_FPS]; InputError
+    otherwise (the CLI calls it before any output or progress bar, simulate() again)."""
+    if int(width) < 16 or int(height) < 16:
+        raise InputError(f"--width/--height: image size {width}x{height} is too small (at least 16x16)")
+    if int(width) > 4096 or int(height) > 4096:
+        raise InputError(f"--width/--height: image size {width}x{height} is too large (at most 4096x4096)")
+    if fps is not None and not (math.isfinite(fps) and 0 < fps <= MAX_FPS):
+        raise InputError(f"--fps: must be a finite number > 0 and <= {MAX_FPS:g}, got {fps:g}")
+    if frames is not None and int(frames) < 2:
+        raise InputError(f"--frames: must be at least 2, got {frames}")
+
+
 @dataclass(frozen=True)
 class SimResult:
     """What :func:`simulate` wrote: the directory, frame count and timings (seconds)."""
@@ -82,14 +95,7 @@ def simulate(obj: str | os.PathLike, out_dir: str | os.PathLike, seed: int = 0, 
     from kinograph.sim.scene import Knobs, build_stage, ensure_gl
 
     t_start = time.perf_counter()
-    if int(width) < 16 or int(height) < 16:
-        raise InputError(f"image size {width}x{height} is too small (at least 16x16)")
-    if int(width) > 4096 or int(height) > 4096:
-        raise InputError(f"image size {width}x{height} is too large (at most 4096x4096)")
-    if not (math.isfinite(fps) and 0 < fps <= MAX_FPS):
-        raise InputError(f"fps must be a finite number > 0 and <= {MAX_FPS:g}, got {fps}")
-    if frames is not None and int(frames) < 2:
-        raise InputError(f"frames must be at least 2, got {frames}")
+    check_render_settings(width, height, frames, fps)
     k = Knobs.from_kwargs(knobs)
     ensure_gl()
     r_obj, r_plan, r_stage, r_noise, r_cap = _seeds(seed)

@@ -109,11 +109,13 @@ class VisionConfig:
                         if an isotropic cloud of this spread moved with it (0 = off): the rotation
                         about a line of collinear features (a drawer's handle) is unobservable.
       min_inliers:      a frame's pose is valid only with at least this many inlier features.
-      max_pose_gap:     a frame more than this many frames from every frame already posed is
-                        registered only if the features it shares with them span more than a line
-                        (second principal spread ≥ line_width / 2): about a line (a door seen only
-                        by its hinge edge while it swings out of view) the rotation is
-                        unobservable, and the prior would carry the pose from before the gap over.
+      max_pose_gap:     (frames; 0 = off, the default) a frame more than this many frames from
+                        every frame already posed is registered only if the features it shares
+                        with them span more than a line (second principal spread ≥ line_width / 2):
+                        about a line (a door seen only by its hinge edge while it swings out of
+                        view) the rotation is unobservable, and the prior carries the pose from
+                        before the gap over — wrong for a door, right for a drawer's handle, so
+                        off by default (docs/vision.md, "No pose carried across a gap on a line").
     Scene
       estimate_up:      estimate the scene's vertical from the first depth image
                         (kinograph.vision.gravity); the joint models then also try axes held
@@ -179,7 +181,7 @@ class VisionConfig:
     depth_sigma0: float = 0.0005
     depth_sigma2: float = 0.0005
     min_inliers: int = 4
-    max_pose_gap: int = 30
+    max_pose_gap: int = 0
     rotation_prior_radius: float = 0.02
     estimate_up: bool = True
     seed: int = 0

@@ -195,7 +195,7 @@ def estimate_motion(
             Q = X[k]
             vf = np.flatnonzero(valid)
             g = int(vf[np.argmin(np.abs(vf - f))])
-            if abs(f - g) > cfg.max_pose_gap and line_direction(P)[1] < 0.5 * cfg.line_width:
+            if 0 < cfg.max_pose_gap < abs(f - g) and line_direction(P)[1] < 0.5 * cfg.line_width:
                 # across a gap, features on a line (a door's hinge edge) do not show the rotation
                 # about it: the prior would carry the pose from before the gap over, and every
                 # feature found after it would inherit that error. Wait for more known features.
@@ -239,7 +239,7 @@ def estimate_motion(
                 continue
             vf = np.flatnonzero(valid)
             g = int(vf[np.argmin(np.abs(vf - f))])
-            if abs(f - g) > cfg.max_pose_gap and line_direction(P)[1] < 0.5 * cfg.line_width:
+            if 0 < cfg.max_pose_gap < abs(f - g) and line_direction(P)[1] < 0.5 * cfg.line_width:
                 # across a gap, features on a line (a door's hinge edge) do not show the rotation
                 # about it: the prior would carry the pose from before the gap over, and every
                 # feature found after it would inherit that error. Wait for more known features.
