@@ -46,6 +46,8 @@ def check_output_dir(out: Path, force: bool = False, inputs: Iterable[Path | Non
     ``force`` (when ``replaced``), and a directory that is, or contains, one of ``inputs`` (the
     demo / model being read: replacing it would delete the input, ``--force`` or not).
     """
+    from kinograph.io.atomic import check_replaceable
+
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a directory")
@@ -61,14 +63,9 @@ def check_output_dir(out: Path, force: bool = False, inputs: Iterable[Path | Non
                     what = "is" if r_in == r_out else "contains"
                     raise InputError(f"{option} {out}: {what} the input {inp}; replacing it would delete the input "
                                      f"(choose another output directory)")
-            cwd = Path.cwd().resolve()
-            if (r_out == cwd or r_out in cwd.parents) and any(out.iterdir()) and force:
-                raise InputError(f"{out}: is (or contains) the current directory; --force would replace it under "
-                                 f"your shell (choose another output directory)")
+            check_replaceable(out, force)
         if r_out.parent != r_out and not os.access(r_out.parent, os.W_OK | os.X_OK):
             raise InputError(f"{r_out.parent}: not writable (permission denied)")
-        if replaced and any(out.iterdir()) and not force:
-            raise InputError(f"{out}: directory is not empty (use --force to replace it)")
         if not replaced and not os.access(out, os.W_OK | os.X_OK):
             raise InputError(f"{out}: not writable (permission denied)")
 

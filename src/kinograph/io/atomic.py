@@ -59,6 +59,29 @@ def write_bytes(path: str | os.PathLike, data: bytes) -> None:
         raise
 
 
+def check_replaceable(out: str | os.PathLike, force: bool = False) -> bool:
+    """Raise InputError unless :func:`output_dir` may write ``out``: not a file, empty unless
+    ``force``, not the root, and not the current directory (or one holding it) unless empty.
+    Returns whether ``out`` is (or holds) the current directory, which is then filled in place:
+    renaming it away would leave the shell in a deleted directory."""
+    from kinograph.errors import InputError
+
+    shown = Path(out)
+    out = shown.resolve()
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{shown}: exists and is not a directory")
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise InputError(f"{shown}: directory is not empty (use --force to replace it)")
+    if out.parent == out:
+        raise InputError(f"{shown}: cannot replace the root directory")
+    cwd = Path.cwd().resolve()
+    in_place = out == cwd or out in cwd.parents
+    if in_place and out.is_dir() and any(out.iterdir()):
+        raise InputError(f"{shown}: is (or contains) the current directory; --force would replace it under your "
+                         f"shell (choose another output directory)")
+    return in_place
+
+
 @contextlib.contextmanager
 def output_dir(out: str | os.PathLike, force: bool = False) -> Iterator[Path]:
     """Yield a temporary sibling directory; on success it replaces ``out``.
@@ -67,21 +90,9 @@ def output_dir(out: str | os.PathLike, force: bool = False) -> Iterator[Path]:
     temporary directory is removed and ``out`` is left untouched. ``out`` may be relative (``.``);
     the current directory (or one holding it) is filled in place when empty, never replaced.
     """
-    from kinograph.errors import InputError
-
     shown = Path(out)
     out = shown.resolve()  # "." or "..": a real name for the temporary sibling and the rename
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{shown}: exists and is not a directory")
-    if out.is_dir() and any(out.iterdir()) and not force:
-        raise InputError(f"{shown}: directory is not empty (use --force to replace it)")
-    if out.parent == out:
-        raise InputError(f"{shown}: cannot replace the root directory")
-    cwd = Path.cwd().resolve()
-    in_place = out == cwd or out in cwd.parents  # renaming it away would leave the shell in a deleted directory
-    if in_place and any(out.iterdir()):
-        raise InputError(f"{shown}: is (or contains) the current directory; --force would replace it under your "
-                         f"shell (choose another output directory)")
+    in_place = check_replaceable(shown, force)
     _make_parent(shown)
     try:
         tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
