@@ -117,6 +117,16 @@ def test_camera_missing_key(tmp_path):
         Demo.open(tmp_path)
 
 
+@pytest.mark.parametrize("key, value", [("cx", 5000.0), ("cx", -3.0), ("cy", 48.0)])
+def test_camera_principal_point_outside_the_image(tmp_path, key, value):
+    _write(tmp_path)
+    d = CAM.to_dict()
+    d[key] = value
+    (tmp_path / "camera.json").write_text(json.dumps(d))
+    with pytest.raises(InputError, match=rf"camera.json: {key} = .* lies outside the image"):
+        Demo.open(tmp_path)
+
+
 def test_count_mismatch(tmp_path):
     _write(tmp_path)
     (tmp_path / "depth" / "000002.png").unlink()

@@ -123,6 +123,13 @@ class Camera:
                 if k != "cx" and k != "cy" and x <= 0:
                     raise InputError(f"{where}: {k} must be positive, got {x!r}")
                 vals[k] = float(x)
+        # the principal point lies in the image (pixel centres at integers: -0.5 … width - 0.5);
+        # one far outside is a typo or another camera's calibration, and every 3-D point would be
+        # silently sheared
+        for c, n in (("cx", "width"), ("cy", "height")):
+            if not -0.5 <= vals[c] <= vals[n] - 0.5:
+                raise InputError(f"{where}: {c} = {vals[c]:g} lies outside the image (0 … {vals[n] - 1} px "
+                                 f"for {n} {vals[n]})")
         return cls(**vals)
 
 
