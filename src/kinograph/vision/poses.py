@@ -108,6 +108,14 @@ def depth_sigma(z: np.ndarray, config: VisionConfig) -> np.ndarray:
     return config.depth_sigma0 + config.depth_sigma2 * np.asarray(z, dtype=float) ** 2
 
 
+def _line_across_gap(P: np.ndarray, f: int, g: int, cfg: VisionConfig) -> bool:
+    """Whether frame ``f`` may not be registered from the known features ``P`` starting from the
+    pose of frame ``g`` (``VisionConfig.max_pose_gap``): across a gap, features on a line (a
+    door's hinge edge) do not show the rotation about it, the prior would carry the pose from
+    before the gap over, and every feature found after it would inherit that error."""
+    return 0 < cfg.max_pose_gap < abs(f - g) and line_direction(P)[1] < 0.5 * cfg.line_width
+
+
 def estimate_motion(
     traj: Trajectories,
     member: np.ndarray,
@@ -195,11 +203,8 @@ def estimate_motion(
             Q = X[k]
             vf = np.flatnonzero(valid)
             g = int(vf[np.argmin(np.abs(vf - f))])
-            if 0 < cfg.max_pose_gap < abs(f - g) and line_direction(P)[1] < 0.5 * cfg.line_width:
-                # across a gap, features on a line (a door's hinge edge) do not show the rotation
-                # about it: the prior would carry the pose from before the gap over, and every
-                # feature found after it would inherit that error. Wait for more known features.
-                tried_at[f] = count[f]
+            if _line_across_gap(P, f, g, cfg):
+                tried_at[f] = count[f]  # wait for more known features
                 continue
             Rf, tf, inl = ransac_kabsch(P, Q, rng, thr_all[a:b][k], cfg.ransac_iterations, init=(R[g], t[g]),
                                         prior_radius=cfg.rotation_prior_radius)
@@ -239,11 +244,7 @@ def estimate_motion(
                 continue
             vf = np.flatnonzero(valid)
             g = int(vf[np.argmin(np.abs(vf - f))])
-            if 0 < cfg.max_pose_gap < abs(f - g) and line_direction(P)[1] < 0.5 * cfg.line_width:
-                # across a gap, features on a line (a door's hinge edge) do not show the rotation
-                # about it: the prior would carry the pose from before the gap over, and every
-                # feature found after it would inherit that error. Wait for more known features.
-                tried_at[f] = count[f]
+            if _line_across_gap(canon[ids[k]], f, g, cfg):
                 continue
             Rf, tf, inl = ransac_kabsch(canon[ids[k]], X_all[a:b][k], rng, thr_all[a:b][k], cfg.ransac_iterations,
                                         init=(R[g], t[g]), prior_radius=cfg.rotation_prior_radius)
