@@ -310,3 +310,19 @@ def test_camera_motion_knob(tmp_path, drawer_hd):
         assert f.tag_mask[int(round(cv_)), int(round(cu))]
     with pytest.raises(InputError, match="camera_motion"):
         simulate("drawer", tmp_path / "bad", frames=2, width=32, height=24, camera_motion=-1.0)
+
+
+def test_texture_poor_knob_paints_in_a_mid_tone_and_keeps_the_scene(tmp_path):
+    """``texture_poor=false`` repaints the black monitor plastic in a mid grey (black paint would
+    stay black) and changes nothing else: same view, shape and motion as the default scene."""
+    kw = dict(seed=4, frames=2, width=160, height=120, rgb_noise=0)
+    simulate("monitor", tmp_path / "poor", **kw)
+    simulate("monitor", tmp_path / "painted", texture_poor=False, **kw)
+    a, b = Demo.open(tmp_path / "poor"), Demo.open(tmp_path / "painted")
+    for name, track in a.groundtruth.parts.items():
+        assert np.allclose(track.positions, b.groundtruth.parts[name].positions)
+    ga, gb = (cv2.cvtColor(d.read_frame(0).rgb, cv2.COLOR_RGB2GRAY) for d in (a, b))
+    dark = ga < 20  # the monitor's black plastic (and its shadows)
+    assert dark.mean() > 0.02
+    assert np.median(gb[dark]) > np.median(ga[dark]) + 40
+    assert np.abs(gb[~dark].astype(int) - ga[~dark]).mean() < 10

@@ -10,12 +10,13 @@ in OpenCV camera axes (x right, y down, z forward) via :attr:`Stage.T_cv_world`.
 from __future__ import annotations
 
 import math
+import zlib
 from dataclasses import dataclass, field, fields
 
 import numpy as np
 
 from kinograph.errors import InputError
-from kinograph.sim.textures import TEXTURE_POOR, apriltag_image, make_texture
+from kinograph.sim.textures import TEXTURE_POOR, apriltag_image, make_texture, paint_colour
 
 FOVY_DEG = 49.1  # Kinect-like: fy ~ 525 px at 480 rows
 CV_FROM_MJCAM = np.diag([1.0, -1.0, -1.0])
@@ -222,9 +223,14 @@ def build_stage(obj: ObjectModel, knobs: Knobs, rng: np.random.Generator, width:
         mat = spec.material(mname)
         if mat is None:
             continue
+        tex = make_texture(kind, rgb, rng)
         if kind in TEXTURE_POOR and not knobs.texture_poor:
+            # painted in a mid tone of its hue (black paint on black plastic would stay black: no
+            # corners for the tracker, holes in the depth), from its own generator so that every
+            # other draw of the scene — shape, view, motion, noise — stays what the default gives
             kind = "painted"
-        _add_texture(spec, f"kg_tex_{mname}", make_texture(kind, rgb, rng))
+            tex = make_texture(kind, paint_colour(rgb), np.random.default_rng(zlib.crc32(mname.encode())))
+        _add_texture(spec, f"kg_tex_{mname}", tex)
         mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = f"kg_tex_{mname}"
         mat.texuniform = True
         mat.texrepeat = [2.0, 2.0]

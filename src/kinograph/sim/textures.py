@@ -15,6 +15,18 @@ TEXTURE_POOR = frozenset({"dark_plastic", "rubber"})
 """Kinds with few trackable features (the paper's failure cases)."""
 
 
+def paint_colour(rgb: tuple[float, float, float], luminance: float = 0.45) -> tuple[float, float, float]:
+    """A texture-poor part's colour repainted (knob ``texture_poor=false``): its hue, lifted to at
+    least ``luminance`` (Rec. 601 luma, 0..1) by mixing with white — so the painted texture's
+    scuffs and stickers have contrast and the surface is not dark for the depth sensor."""
+    c = np.clip(np.asarray(rgb, float), 0.0, 1.0)
+    y = float(c @ [0.299, 0.587, 0.114])
+    if y >= luminance:
+        return tuple(float(v) for v in c)
+    t = (luminance - y) / (1.0 - y)
+    return tuple(float(v) for v in c + t * (1.0 - c))
+
+
 def value_noise(rng: np.random.Generator, size: int, octaves: int = 4, base: int = 4) -> np.ndarray:
     """Smooth multi-octave noise in [0, 1], shape (size, size)."""
     import cv2
