@@ -365,3 +365,26 @@ def test_dataset_validates_before_the_progress_bar(args, needle, tmp_path, cli):
     one_line(code, err, needle)
     assert "rendering" not in out + err
     assert not (tmp_path / "ds").exists()
+
+
+# ---- 11. learn --captions-file: worded like a demo's own captions.txt -----------------------
+
+
+@pytest.mark.parametrize("name,content,problem", [
+    ("cap16.txt", "Open the door.\n".encode("utf-16"), ":1: not UTF-8 text (UTF-16: save it as UTF-8)"),
+    ("latin1.txt", "Öffne die Tür.\n".encode("latin-1"), ":1: not UTF-8 text (byte 0xd6)"),
+    ("nope.txt", None, ": no such file"),
+    ("adir", "dir", ": is a directory, expected a text file"),
+    ("blank.txt", b"\n  \n", ": no caption in the file"),
+])
+def test_learn_captions_file_errors(name, content, problem, tiny, tmp_path, cli):
+    f = tmp_path / name
+    if content == "dir":
+        f.mkdir()
+    elif content is not None:
+        f.write_bytes(content)
+    out = tmp_path / "out"
+    code, _, err = cli(["learn", str(tiny), "--captions-file", str(f), "--out", str(out)])
+    line = one_line(code, err, f"{f}{problem}")
+    assert "cannot read" not in line and "Error" not in line
+    assert not out.exists()

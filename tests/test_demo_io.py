@@ -130,7 +130,7 @@ def test_camera_principal_point_outside_the_image(tmp_path, key, value):
 def test_count_mismatch(tmp_path):
     _write(tmp_path)
     (tmp_path / "depth" / "000002.png").unlink()
-    with pytest.raises(InputError, match="3 rgb frames but 2 depth frames"):
+    with pytest.raises(InputError, match=r"depth/000002.png: missing \(3 rgb frames but 2 depth frames\)$"):
         Demo.open(tmp_path)
 
 
@@ -230,3 +230,170 @@ def test_unreadable_jpeg(tmp_path):
     (tmp_path / "rgb" / "000001.jpg").write_bytes(b"not a jpeg")
     with pytest.raises(InputError, match=r"rgb/000001.jpg: unreadable JPEG"):
         Demo.open(tmp_path).read_frame(1)
+
+
+# ---- QA: depth/ and mask/ problems name the file and what was found -----------------------
+
+
+def test_uppercase_png_depth_and_mask(tmp_path):
+    """depth/000000.PNG (a Windows tool's spelling) is a PNG, as rgb/000000.PNG is; only real
+    JPEG files get the JPEG reason."""
+    frames = _write(tmp_path)
+    for sub in ("depth", "mask"):
+        for i in range(3):
+            f = tmp_path / sub / f"{i:06d}.png"
+            f.rename(f.with_suffix(".PNG" if i != 1 else ".Png"))
+    demo = Demo.open(tmp_path)
+    for f, (_, depth, m) in zip(demo.frames(), frames):
+        assert np.allclose(f.depth, np.nan_to_num(np.rint(depth * 1000) / 1000), atol=1e-6)
+        assert np.array_equal(f.tag_mask, m)
+    (tmp_path / "depth" / "000000.PNG").rename(tmp_path / "depth" / "000000.jpg")
+    with pytest.raises(InputError) as e:
+        Demo.open(tmp_path)
+    assert "JPEG" not in str(e.value) and "depth/000000.png: missing" in str(e.value)
+    assert "found depth/000000.jpg: depth must be 16-bit PNG" in str(e.value)
+
+
+def test_jpeg_depth_says_why(tmp_path):
+    _write(tmp_path, mask=False)
+    for i in range(3):
+        d = tmp_path / "depth" / f"{i:06d}.png"
+        d.rename(d.with_suffix(".JPG"))
+    with pytest.raises(InputError, match=r"depth: depth must be 16-bit PNG \(found 3 \.jpg files: JPEG is 8-bit and lossy\)$"):
+        Demo.open(tmp_path)
+
+
+def test_missing_depth_directory(tmp_path):
+    import shutil
+
+    _write(tmp_path)
+    shutil.rmtree(tmp_path / "depth")
+    with pytest.raises(InputError) as e:
+        Demo.open(tmp_path)
+    assert str(e.value) == f"{tmp_path / 'depth'}: missing (expected depth/000000.png ... 16-bit PNG, one per rgb frame)"
+    (tmp_path / "depth").mkdir()
+    with pytest.raises(InputError, match=r"depth: no frames \(expected depth/000000.png"):
+        Demo.open(tmp_path)
+    (tmp_path / "depth" / "depth_0001.png").write_bytes(b"")
+    with pytest.raises(InputError, match=r"depth: no frames named NNNNNN.png \(found 1 other file, e.g. depth_0001.png;"):
+        Demo.open(tmp_path)
+
+
+@pytest.mark.parametrize("ext", [".tiff", ".tif", ".exr", ".npy"])
+def test_depth_of_another_format_is_named(tmp_path, ext):
+    _write(tmp_path)
+    for i in range(3):
+        d = tmp_path / "depth" / f"{i:06d}.png"
+        d.rename(d.with_suffix(ext))
+    with pytest.raises(InputError) as e:
+        Demo.open(tmp_path)
+    assert str(e.value) == f"{tmp_path / 'depth'}: depth must be 16-bit PNG (found 3 {ext} files)"
+
+
+def test_one_depth_frame_missing_is_named(tmp_path):
+    _write(tmp_path)
+    (tmp_path / "depth" / "000001.png").rename(tmp_path / "depth" / "000001.tif")
+    with pytest.raises(InputError) as e:
+        Demo.open(tmp_path)
+    assert str(e.value) == (f"{tmp_path / 'depth' / '000001.png'}: missing (3 rgb frames but 2 depth frames; "
+                            "found depth/000001.tif: depth must be 16-bit PNG)")
+    (tmp_path / "depth" / "000001.tif").unlink()
+    (tmp_path / "depth" / "000002.png").rename(tmp_path / "depth" / "000001.png")
+    (tmp_path / "depth" / "000003.png").write_bytes(b"")  # same count, names shifted
+    with pytest.raises(InputError, match=r"depth/000002.png: missing \(rgb/000002.png has no depth frame\)$"):
+        Demo.open(tmp_path)
+
+
+def test_depth_frame_without_colour_image(tmp_path):
+    _write(tmp_path)
+    (tmp_path / "depth" / "000003.png").write_bytes((tmp_path / "depth" / "000002.png").read_bytes())
+    with pytest.raises(InputError, match=r"rgb: no colour image for frame 000003 \(3 rgb frames but 4 depth frames; "
+                                         r"depth/000003.png has none\)$"):
+        Demo.open(tmp_path)
+
+
+def test_mask_problems_are_named(tmp_path):
+    _write(tmp_path)
+    (tmp_path / "mask" / "000002.png").unlink()
+    with pytest.raises(InputError, match=r"mask/000002.png: missing \(3 rgb frames but 2 mask frames\)$"):
+        Demo.open(tmp_path)
+    for f in (tmp_path / "mask").iterdir():
+        f.rename(f.with_suffix(".bmp"))
+    with pytest.raises(InputError, match=r"mask: mask must be 8-bit PNG \(found 2 .bmp files\)$"):
+        Demo.open(tmp_path)
+
+
+def test_two_depth_files_for_one_frame(tmp_path):
+    _write(tmp_path, mask=False)
+    d = tmp_path / "depth"
+    (d / "000000.PNG").write_bytes((d / "000000.png").read_bytes())
+    if len(list(d.iterdir())) == 4:  # a case-sensitive file system
+        with pytest.raises(InputError, match=r"depth: two depth images for frame 000000 \(000000.PNG, 000000.png\)"):
+            Demo.open(tmp_path)
+
+
+def test_missing_rgb_directory(tmp_path):
+    import shutil
+
+    _write(tmp_path)
+    shutil.rmtree(tmp_path / "rgb")
+    with pytest.raises(InputError, match=r"rgb: missing \(expected rgb/000000.png or .jpg ..., one per frame\)$"):
+        Demo.open(tmp_path)
+
+
+# ---- QA: camera.json fps in the range simulate --fps accepts -------------------------------
+
+
+@pytest.mark.parametrize("fps", [1e9, 1e-9, 1000.5, 0.05])
+def test_camera_fps_out_of_range(tmp_path, fps):
+    _write(tmp_path)
+    (tmp_path / "camera.json").write_text(json.dumps({**CAM.to_dict(), "fps": fps}))
+    with pytest.raises(InputError) as e:
+        Demo.open(tmp_path)
+    assert str(e.value) == f"{tmp_path / 'camera.json'}: fps must be 0.1 … 1000 frames per second, got {fps!r}"
+
+
+@pytest.mark.parametrize("fps", [0.1, 1, 5.0, 15.0, 29.97, 30.0, 60, 90.0, 240.0, 1000.0])
+def test_camera_fps_in_range(tmp_path, fps):
+    _write(tmp_path)
+    (tmp_path / "camera.json").write_text(json.dumps({**CAM.to_dict(), "fps": fps}))
+    assert Demo.open(tmp_path).camera.fps == fps
+
+
+# ---- QA: text files (captions.txt, camera.json) -------------------------------------------
+
+
+def test_captions_not_utf8(tmp_path):
+    _write(tmp_path)
+    cap = tmp_path / "captions.txt"
+    cap.write_text("Open the door.\n", encoding="utf-16")
+    with pytest.raises(InputError) as e:
+        Demo.open(tmp_path)
+    assert str(e.value) == f"{cap}:1: not UTF-8 text (UTF-16: save it as UTF-8)"
+    cap.write_bytes("Open the door.\n".encode("utf-16-le"))  # no BOM: valid UTF-8, but NUL bytes
+    with pytest.raises(InputError, match=r"captions.txt:1: not UTF-8 text \(NUL bytes: UTF-16 or a binary file\?\)$"):
+        Demo.open(tmp_path)
+    cap.write_bytes("Open the door.\nÖffne die Tür.\n".encode("latin-1"))
+    with pytest.raises(InputError, match=r"captions.txt:2: not UTF-8 text \(byte 0xd6\)$"):
+        Demo.open(tmp_path)
+    cap.unlink()
+    cap.mkdir()
+    with pytest.raises(InputError, match=r"captions.txt: is a directory, expected a text file$"):
+        Demo.open(tmp_path)
+
+
+def test_camera_json_not_utf8(tmp_path):
+    _write(tmp_path)
+    (tmp_path / "camera.json").write_text(json.dumps(CAM.to_dict()), encoding="utf-16")
+    with pytest.raises(InputError, match=r"camera.json:1: not UTF-8 text \(UTF-16: save it as UTF-8\)$"):
+        Demo.open(tmp_path)
+
+
+def test_read_text_file_missing(tmp_path):
+    from kinograph.io.demo import read_text_file
+
+    with pytest.raises(InputError) as e:
+        read_text_file(tmp_path / "nope.txt")
+    assert str(e.value) == f"{tmp_path / 'nope.txt'}: no such file"
+    (tmp_path / "ok.txt").write_bytes(b"\xef\xbb\xbfhi\n")
+    assert read_text_file(tmp_path / "ok.txt") == "hi\n"

@@ -13,6 +13,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from kinograph.errors import InputError
+from kinograph.io.demo import read_text_file
 
 
 def first_existing(path: Path) -> Path:
@@ -87,12 +88,9 @@ def check_readme(path: Path | None, section: str, option: str = "--readme") -> N
     path = Path(path)
     if path.is_dir():
         raise InputError(f"{option} {path}: is a directory, expected a markdown file")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"{option} {path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputError(f"{path}: cannot read ({e.__class__.__name__})") from None
+    if not path.exists():
+        raise InputError(f"{option} {path}: no such file")
+    text = read_text_file(path, encoding="utf-8")
     start, end = f"<!-- {section}:start -->", f"<!-- {section}:end -->"
     if start not in text or end not in text:
         raise InputError(f"{path}: no section markers {start} … {end}")

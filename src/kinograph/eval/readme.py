@@ -7,15 +7,13 @@ import re
 from pathlib import Path
 
 from kinograph.errors import InputError
+from kinograph.io.demo import read_text_file
 from kinograph.io.atomic import write_text
 
 
 def update_section(readme: str | Path, name: str, markdown: str) -> None:
     path = Path(readme)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as e:
-        raise InputError(f"{path}: cannot read ({e.__class__.__name__})") from None
+    text = read_text_file(path, encoding="utf-8")
     start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
     pattern = re.compile(re.escape(start) + r".*?" + re.escape(end), re.S)
     if not pattern.search(text):

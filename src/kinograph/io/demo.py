@@ -16,6 +16,7 @@ video in memory.
 
 from __future__ import annotations
 
+import codecs
 import json
 import math
 import os
@@ -35,9 +36,15 @@ FORMAT_VERSION = 1
 WORLD = "world"
 """Name of the static scene (the implicit root part; identity pose in every frame)."""
 
-_FRAME_RE = re.compile(r"^(\d{6})\.png$")
+_FRAME_RE = re.compile(r"^(\d{6})\.png$", re.IGNORECASE)  # depth/ and mask/: PNG (any case, like rgb/)
 _RGB_RE = re.compile(r"^(\d{6})\.(png|jpg|jpeg)$", re.IGNORECASE)  # colour may be JPEG (recorders' default)
+_NUMBERED_RE = re.compile(r"^(\d{6})\.[^.]+$")  # any frame-numbered file (to name what was found instead)
+_JPEG_EXTS = (".jpg", ".jpeg")
 _CAMERA_KEYS = ("fx", "fy", "cx", "cy", "width", "height", "depth_scale", "fps")
+MIN_FPS = 0.1
+"""Lowest camera.json fps accepted (one frame every 10 s); below it is a typo (or a period in seconds)."""
+MAX_FPS = 1000.0
+"""Highest camera.json fps accepted (also ``kinograph simulate --fps``'s bounds, kinograph.sim.core)."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -122,6 +129,8 @@ class Camera:
             else:
                 if k != "cx" and k != "cy" and x <= 0:
                     raise InputError(f"{where}: {k} must be positive, got {x!r}")
+                if k == "fps" and not MIN_FPS <= x <= MAX_FPS:
+                    raise InputError(f"{where}: fps must be {MIN_FPS:g} … {MAX_FPS:g} frames per second, got {x!r}")
                 vals[k] = float(x)
         # the principal point lies in the image (pixel centres at integers: -0.5 … width - 0.5);
         # one far outside is a typo or another camera's calibration, and every 3-D point would be
@@ -362,31 +371,117 @@ def groundtruth_to_dict(gt: GroundTruth) -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------
 
 
-def _read_json(path: Path) -> Any:
+def read_text_file(path: str | os.PathLike, encoding: str = "utf-8-sig") -> str:
+    """The text of a UTF-8 file (``utf-8-sig``: a Windows editor's BOM is dropped).
+
+    Raises :class:`InputError`, file first: ``no such file``, ``is a directory, expected a text
+    file``, ``cannot read (<reason>)`` or ``<file>:<line>: not UTF-8 text (<why>)``. Used for
+    captions.txt, camera.json, groundtruth.json and ``learn --captions-file``.
+    """
+    path = Path(path)
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise InputError(f"{path}: is a directory, expected a text file") from None
+    except OSError as e:
+        raise InputError(f"{path}: cannot read ({e.strerror or e.__class__.__name__})") from None
+    if raw.startswith((codecs.BOM_UTF32_LE, codecs.BOM_UTF32_BE)):
+        raise InputError(f"{path}:1: not UTF-8 text (UTF-32: save it as UTF-8)")
+    if raw.startswith((codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE)):
+        raise InputError(f"{path}:1: not UTF-8 text (UTF-16: save it as UTF-8)")
+    if b"\0" in raw:  # valid UTF-8, but no text file has NUL bytes: UTF-16 without a BOM, or binary
+        line = raw[: raw.index(b"\0")].count(b"\n") + 1
+        raise InputError(f"{path}:{line}: not UTF-8 text (NUL bytes: UTF-16 or a binary file?)")
+    try:
+        return raw.decode(encoding)
+    except UnicodeDecodeError as e:
+        line = raw[: e.start].count(b"\n") + 1
+        raise InputError(f"{path}:{line}: not UTF-8 text (byte 0x{raw[e.start]:02x})") from None
+
+
+def _read_json(path: Path) -> Any:
+    text = read_text_file(path, encoding="utf-8")
+    try:
+        return json.loads(text)
     except json.JSONDecodeError as e:
         raise InputError(f"{path}:{e.lineno}: invalid JSON ({e.msg})") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputError(f"{path}: cannot read ({e})") from None
 
 
-def _frame_names(d: Path, pattern: re.Pattern = _FRAME_RE) -> list[str]:
+def _numbered_files(d: Path, pattern: re.Pattern, what: str) -> dict[str, str]:
+    """Frame number (6 digits) -> file name, for the files of ``d`` matching ``pattern``, sorted by
+    number; two files for one number are refused. {} if ``d`` is not a directory."""
     if not d.is_dir():
-        return []
-    return sorted(f for f in os.listdir(d) if pattern.match(f))
-
-
-def _rgb_names(d: Path) -> list[str]:
-    """rgb/ frame files (PNG or JPEG), sorted by frame number; one file per number."""
-    names = _frame_names(d, _RGB_RE)
+        return {}
     seen: dict[str, str] = {}
-    for f in names:
+    for f in sorted(os.listdir(d)):
+        if not pattern.match(f):
+            continue
         stem = f[:6]
         if stem in seen:
-            raise InputError(f"{d}: two colour images for frame {stem} ({seen[stem]}, {f})")
+            raise InputError(f"{d}: two {what} images for frame {stem} ({seen[stem]}, {f})")
         seen[stem] = f
-    return [seen[k] for k in sorted(seen)]
+    return dict(sorted(seen.items()))
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" + ("" if n == 1 else "s")
+
+
+def _not_frames(d: Path, pattern: re.Pattern) -> tuple[dict[str, list[str]], list[str]]:
+    """The files of ``d`` that are not frames: numbered ones by (lower-case) extension, and the rest."""
+    by_ext: dict[str, list[str]] = {}
+    other: list[str] = []
+    for f in sorted(os.listdir(d)):
+        if pattern.match(f) or f.startswith(".") or not (d / f).is_file():
+            continue
+        if _NUMBERED_RE.match(f):
+            by_ext.setdefault(Path(f).suffix.lower(), []).append(f)
+        else:
+            other.append(f)
+    return by_ext, other
+
+
+def _check_frame_dir(d: Path, pattern: re.Pattern, what: str, kind: str, rgb_files: list[str],
+                     optional: bool = False) -> list[str] | None:
+    """The files of the depth/ (or mask/) directory ``d``, one per colour frame of ``rgb_files``.
+
+    ``kind``: what each file must be ("16-bit PNG"). Refuses, naming the file first: a missing
+    directory (None if ``optional``), one without frames (saying what it holds instead: JPEG,
+    TIFF, ... or misnamed files), the first frame without a file, a frame without a colour image.
+    """
+    sub = d.name
+    expect = f"expected {sub}/000000.png ... {kind}, one per rgb frame"
+    if not d.is_dir():
+        if optional:  # as before: no mask/ directory, no mask
+            return None
+        raise InputError(f"{d}: {'not a directory' if d.exists() else 'missing'} ({expect})")
+    files = _numbered_files(d, pattern, what)
+    by_ext, other = _not_frames(d, pattern)
+    if not files:
+        if by_ext:
+            found = ", ".join(_plural(len(v), f"{ext} file") for ext, v in sorted(by_ext.items(), key=lambda kv: -len(kv[1])))
+            why = ": JPEG is 8-bit and lossy" if set(by_ext) <= set(_JPEG_EXTS) else ""
+            raise InputError(f"{d}: {what} must be {kind} (found {found}{why})")
+        if other:
+            raise InputError(f"{d}: no frames named NNNNNN.png (found {_plural(len(other), 'other file')}, "
+                             f"e.g. {other[0]}; {expect})")
+        raise InputError(f"{d}: no frames ({expect})")
+    stems = [f[:6] for f in rgb_files]
+    counts = f"{len(rgb_files)} rgb frames but {len(files)} {what} frames"
+    for stem, rgb_file in zip(stems, rgb_files):
+        if stem not in files:
+            instead = [f for v in by_ext.values() for f in v if f[:6] == stem]
+            why = counts if len(files) != len(rgb_files) else f"rgb/{rgb_file} has no {what} frame"
+            if instead:
+                why += f"; found {sub}/{instead[0]}: {what} must be {kind}"
+            raise InputError(f"{d / (stem + '.png')}: missing ({why})")
+    if len(files) > len(stems):  # every colour frame has its file: the others have no colour image
+        known = set(stems)
+        extra = next(s for s in files if s not in known)
+        raise InputError(f"{d.parent / 'rgb'}: no colour image for frame {extra} ({counts}; {sub}/{files[extra]} has none)")
+    return [files[s] for s in stems]
 
 
 class Demo:
@@ -398,11 +493,14 @@ class Demo:
     """
 
     def __init__(self, path: Path, camera: Camera, names: list[str], captions: list[str],
-                 has_mask: bool, gt_raw: Any | None, rgb_files: list[str] | None = None):
+                 has_mask: bool, gt_raw: Any | None, rgb_files: list[str] | None = None,
+                 depth_files: list[str] | None = None, mask_files: list[str] | None = None):
         self.path = path
         self.camera = camera
         self._names = names
         self._rgb_files = list(rgb_files or names)  # the colour files (PNG or JPEG) behind the frame names
+        self._depth_files = list(depth_files or names)  # the depth / mask PNGs (.png in any case)
+        self._mask_files = list(mask_files or names)
         self.captions = captions
         self.has_mask = has_mask
         self._gt_raw = gt_raw
@@ -417,37 +515,36 @@ class Demo:
         if not cam_path.is_file():
             raise InputError(f"{cam_path}: missing (a demo needs camera.json, rgb/ and depth/)")
         camera = Camera.from_dict(_read_json(cam_path), str(cam_path))
-        rgb_files = _rgb_names(p / "rgb")
-        rgb = [f[:6] + ".png" for f in rgb_files]  # frame names: depth/ and mask/ are PNG
-        depth = _frame_names(p / "depth")
-        if not rgb:
-            raise InputError(f"{p / 'rgb'}: no frames (expected rgb/000000.png or .jpg ...)")
-        if not depth and _frame_names(p / "depth", _RGB_RE):
-            raise InputError(f"{p / 'depth'}: depth must be 16-bit PNG (found JPEG files)")
-        if len(rgb) != len(depth):
-            raise InputError(f"{p}: {len(rgb)} rgb frames but {len(depth)} depth frames")
-        if rgb != depth:
-            miss = sorted(set(rgb) ^ set(depth))[0]
-            raise InputError(f"{p}: rgb/ and depth/ frame names differ (e.g. {miss})")
-        expect = [f"{i:06d}.png" for i in range(len(rgb))]
-        if rgb != expect:
-            bad = next(a for a, b in zip(rgb_files, expect) if a[:6] != b[:6])
-            raise InputError(f"{p / 'rgb'}: frames must be numbered 000000 upwards without gaps (found {bad})")
-        mask = _frame_names(p / "mask")
-        has_mask = (p / "mask").is_dir()
-        if has_mask and mask != rgb:
-            raise InputError(f"{p / 'mask'}: {len(mask)} mask frames but {len(rgb)} rgb frames")
+        rgb_dir = p / "rgb"
+        rgb_files = list(_numbered_files(rgb_dir, _RGB_RE, "colour").values())
+        if not rgb_files:
+            expect = "expected rgb/000000.png or .jpg ..., one per frame"
+            if not rgb_dir.is_dir():
+                raise InputError(f"{rgb_dir}: {'not a directory' if rgb_dir.exists() else 'missing'} ({expect})")
+            by_ext, other = _not_frames(rgb_dir, _RGB_RE)
+            if by_ext:
+                found = ", ".join(_plural(len(v), f"{ext} file") for ext, v in sorted(by_ext.items(), key=lambda kv: -len(kv[1])))
+                raise InputError(f"{rgb_dir}: colour frames must be PNG or JPEG (found {found})")
+            if other:
+                raise InputError(f"{rgb_dir}: no frames named NNNNNN.png or .jpg (found "
+                                 f"{_plural(len(other), 'other file')}, e.g. {other[0]}; {expect})")
+            raise InputError(f"{rgb_dir}: no frames ({expect})")
+        expect = [f"{i:06d}" for i in range(len(rgb_files))]
+        if [f[:6] for f in rgb_files] != expect:
+            bad = next(a for a, b in zip(rgb_files, expect) if a[:6] != b)
+            raise InputError(f"{rgb_dir}: frames must be numbered 000000 upwards without gaps (found {bad})")
+        rgb = [f[:6] + ".png" for f in rgb_files]  # frame names
+        depth_files = _check_frame_dir(p / "depth", _FRAME_RE, "depth", "16-bit PNG", rgb_files)
+        mask_files = _check_frame_dir(p / "mask", _FRAME_RE, "mask", "8-bit PNG", rgb_files, optional=True)
+        has_mask = mask_files is not None
         captions: list[str] = []
         cap_path = p / "captions.txt"
         if cap_path.exists():
-            try:
-                text = cap_path.read_text(encoding="utf-8-sig")  # -sig: a Windows editor's BOM
-            except (OSError, UnicodeDecodeError) as e:
-                raise InputError(f"{cap_path}: cannot read ({e})") from None
+            text = read_text_file(cap_path)  # utf-8-sig: a Windows editor's BOM is not part of a caption
             captions = [ln.strip() for ln in text.splitlines() if ln.strip()]
         gt_path = p / "groundtruth.json"
         gt_raw = _read_json(gt_path) if gt_path.exists() else None
-        return cls(p, camera, rgb, captions, has_mask, gt_raw, rgb_files)
+        return cls(p, camera, rgb, captions, has_mask, gt_raw, rgb_files, depth_files, mask_files)
 
     @property
     def n_frames(self) -> int:
@@ -480,14 +577,13 @@ class Demo:
 
         if not 0 <= i < self.n_frames:
             raise IndexError(f"frame {i} out of range 0..{self.n_frames - 1}")
-        name = self._names[i]
         cam = self.camera
         rp = self.path / "rgb" / self._rgb_files[i]
         bgr = cv2.imread(str(rp), cv2.IMREAD_COLOR)
         if bgr is None:
             raise InputError(f"{rp}: unreadable {'PNG' if rp.suffix.lower() == '.png' else 'JPEG'}")
         rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-        dp = self.path / "depth" / name
+        dp = self.path / "depth" / self._depth_files[i]
         raw = cv2.imread(str(dp), cv2.IMREAD_UNCHANGED)
         if raw is None:
             raise InputError(f"{dp}: unreadable PNG")
@@ -501,7 +597,7 @@ class Demo:
         depth = raw.astype(np.float32) * np.float32(cam.depth_scale)
         mask = None
         if self.has_mask:
-            mp = self.path / "mask" / name
+            mp = self.path / "mask" / self._mask_files[i]
             m = cv2.imread(str(mp), cv2.IMREAD_GRAYSCALE)
             if m is None:
                 raise InputError(f"{mp}: unreadable PNG")

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from kinograph.errors import InputError
+from kinograph.io.demo import read_text_file
 from kinograph.types import PoseTrack
 
 MAX_SPAN = 10.0  # metres
@@ -37,10 +38,7 @@ def read_track(path: str | Path, min_poses: int = 3, max_span: float | None = MA
         raise InputError(f"{path}: no such file")
     if path.is_dir():
         raise InputError(f"{path}: is a directory, expected a track file")
-    try:
-        text = path.read_text(encoding="utf-8-sig")  # a spreadsheet's byte-order mark is not a column name
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputError(f"{path}: cannot read ({e.__class__.__name__})") from None
+    text = read_text_file(path)  # utf-8-sig: a spreadsheet's byte-order mark is not a column name
     suffix = path.suffix.lower()
     if suffix == ".csv":
         rows, ts, lines = _parse_csv(path, text)

@@ -12,25 +12,25 @@ import numpy as np
 
 from kinograph.errors import InputError
 from kinograph.io.atomic import output_dir
-from kinograph.io.demo import WORLD, Camera, DemoWriter, GroundTruth, Tag
+from kinograph.io.demo import MAX_FPS, MIN_FPS, WORLD, Camera, DemoWriter, GroundTruth, Tag
 from kinograph.kinematics import se3
 from kinograph.types import Joint, KinematicGraph, PoseTrack
 
 DEFAULT_WIDTH = 640
 DEFAULT_HEIGHT = 480
 DEFAULT_FPS = 30.0
-MAX_FPS = 1000.0  # a camera frame rate; beyond it the natural-length video has tens of thousands of frames
 
 
 def check_render_settings(width: int, height: int, frames: int | None = None, fps: float | None = None) -> None:
-    """Image size 16x16 … 4096x4096, at least 2 frames, a finite fps in (0, MAX_FPS]; InputError
+    """Image size 16x16 … 4096x4096, at least 2 frames, an fps in [MIN_FPS, MAX_FPS] (the bounds a
+    demo's camera.json must meet, kinograph.io.demo); InputError
     otherwise (the CLI calls it before any output or progress bar, simulate() again)."""
     if int(width) < 16 or int(height) < 16:
         raise InputError(f"--width/--height: image size {width}x{height} is too small (at least 16x16)")
     if int(width) > 4096 or int(height) > 4096:
         raise InputError(f"--width/--height: image size {width}x{height} is too large (at most 4096x4096)")
-    if fps is not None and not (math.isfinite(fps) and 0 < fps <= MAX_FPS):
-        raise InputError(f"--fps: must be a finite number > 0 and <= {MAX_FPS:g}, got {fps:g}")
+    if fps is not None and not (math.isfinite(fps) and MIN_FPS <= fps <= MAX_FPS):
+        raise InputError(f"--fps: must be {MIN_FPS:g} … {MAX_FPS:g} frames per second, got {fps:g}")
     if frames is not None and int(frames) < 2:
         raise InputError(f"--frames: must be at least 2, got {frames}")
 

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from kinograph.errors import InputError
+from kinograph.io.demo import read_text_file
 from kinograph.sim.motion import Action
 from kinograph.sim.scene import ObjectModel, TagSpec
 
@@ -32,10 +33,7 @@ def read_spec(path: Path):
 
     if not path.is_file():
         raise InputError(f"{path}: no such file")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputError(f"{path}: cannot read ({e})") from None
+    text = read_text_file(path, encoding="utf-8")
     is_urdf = re.search(r"<robot\b", text) is not None
     if not is_urdf and re.search(r"<mujoco\b", text) is None:
         raise InputError(f"{path}: neither MJCF (<mujoco>) nor URDF (<robot>)")
