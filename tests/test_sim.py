@@ -326,3 +326,26 @@ def test_texture_poor_knob_paints_in_a_mid_tone_and_keeps_the_scene(tmp_path):
     assert dark.mean() > 0.02
     assert np.median(gb[dark]) > np.median(ga[dark]) + 40
     assert np.abs(gb[~dark].astype(int) - ga[~dark]).mean() < 10
+
+
+def test_sigterm_leaves_no_half_demo(tmp_path):
+    """SIGTERM (``timeout``, a job scheduler) during a render: one line, exit 143, and the atomic
+    writer's temporary directory is removed as on Ctrl-C."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "x"
+    proc = subprocess.Popen([sys.executable, "-m", "kinograph", "simulate", "door", "--frames", "5000", "--width", "48",
+                             "--height", "36", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
+    deadline = time.time() + 60
+    while not any(tmp_path.iterdir()) and time.time() < deadline:  # rendering into a temporary directory
+        time.sleep(0.2)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert err.strip() == "kinograph: terminated (SIGTERM); outputs in progress were removed, earlier ones kept"
+    assert list(tmp_path.iterdir()) == []

@@ -7,6 +7,7 @@ Errors: any :class:`kinograph.errors.KinographError` becomes one line on stderr 
 from __future__ import annotations
 
 import os
+import signal
 import sys
 
 # Our linear algebra is many small problems: OpenBLAS threads only add contention on small
@@ -45,19 +46,44 @@ from kinograph.cli import learn as _learn  # noqa: E402,F401
 from kinograph.cli import evaluation as _evaluation  # noqa: E402,F401
 
 
+class Terminated(BaseException):
+    """Raised in the main process on SIGTERM (``timeout``, a job scheduler) so that, as on Ctrl-C,
+    every atomic writer (:func:`kinograph.io.atomic.output_dir`) removes its temporary directory
+    and an output being replaced keeps its previous contents."""
+
+
+def _terminate(signum, frame):
+    raise Terminated()
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point. Usage errors are click's (message + exit 2, help for no arguments); our own
     :class:`KinographError` becomes one line on stderr and exit 2."""
     import cv2
 
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)  # unreadable files: our message only
+    try:
+        previous = signal.signal(signal.SIGTERM, _terminate)
+    except ValueError:  # not the main thread (an embedding application): leave its handler alone
+        previous = None
+    try:
+        _run(argv)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _run(argv: list[str] | None) -> None:
     from kinograph.errors import KinographError
 
-    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)  # unreadable files: our message only
     try:
         app(args=argv, standalone_mode=True)
     except SystemExit as e:  # click ends every run with sys.exit; success returns normally
         if e.code not in (0, None):
             raise
+    except Terminated:
+        print("kinograph: terminated (SIGTERM); outputs in progress were removed, earlier ones kept", file=sys.stderr)
+        sys.exit(128 + signal.SIGTERM)
     except KinographError as err:
         print(f"kinograph: {err}", file=sys.stderr)
         sys.exit(2)
