@@ -6,7 +6,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 
 from kinograph.export import write_graph_json, write_urdf
-from kinograph.export.replay import replay_error
+from kinograph.export.replay import replay_error, replay_errors
 from kinograph.kinematics import FitConfig, select_structure
 
 from test_structure import chain_tracks
@@ -18,6 +18,25 @@ def test_urdf_round_trip_exact_on_noise_free_motion(tmp_path):
     write_urdf(tmp_path / "m.urdf", graph)
     med, mx, rot = replay_error(tmp_path / "m.urdf", graph, tracks)
     assert mx < 1e-4 and rot < 1e-4, (med, mx, rot)
+
+
+def test_replay_error_is_the_moving_parts_own(tmp_path):
+    """The static root (identity poses, zero error by construction) and each part's reference
+    frame are not counted: a lid observed 3 cm off the model in every later frame reports 3 cm,
+    not the median of those and the background's zeros."""
+    from dataclasses import replace
+
+    tracks, _ = chain_tracks(n=120, seed=3, noise=0.0, rot_noise=0.0)
+    graph = select_structure(tracks, FitConfig(sigma_pos=0.002, sigma_rot=0.01))
+    write_urdf(tmp_path / "m.urdf", graph)
+    lid = tracks["lid"]
+    shifted = lid.positions.copy()
+    shifted[1:] += [0.03, 0.0, 0.0]
+    seen = {"background": tracks["background"], "lid": replace(lid, positions=shifted)}
+    errs = replay_errors(tmp_path / "m.urdf", graph, seen)
+    assert set(errs) == {"lid"} and len(errs["lid"][0]) == len(lid) - 1
+    med, mx, rot = replay_error(tmp_path / "m.urdf", graph, seen)
+    assert abs(med - 0.03) < 1e-3 and abs(mx - 0.03) < 1e-3 and rot < 1e-4, (med, mx, rot)
 
 
 def test_urdf_round_trip(tmp_path):

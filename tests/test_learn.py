@@ -4,6 +4,7 @@ import json
 import os
 import xml.etree.ElementTree as ET
 
+import numpy as np
 import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -27,10 +28,10 @@ def door(tmp_path_factory):
 def chair(tmp_path_factory):
     """The office chair: seat swivels on the base (revolute), backrest reclines on the seat (revolute).
     The scene of ``kinograph demo`` (the paper preset's office_chair_02)."""
-    from kinograph.cli.learn import DEMO_SEED
+    from kinograph.cli.learn import demo_seed
 
     out = tmp_path_factory.mktemp("chair") / "demo"
-    simulate("office_chair", out, seed=DEMO_SEED, width=W, height=H)
+    simulate("office_chair", out, seed=demo_seed("office_chair"), width=W, height=H)
     return Demo.open(out)
 
 
@@ -208,7 +209,7 @@ def _copy_demo(door, dst, n=None):
 
 
 def test_no_part_says_why(door, tmp_path, cli):
-    """The one-line error names the likely cause: depth in the wrong units, too few frames."""
+    """The one-line error names the likely cause: no depth at all, too few frames."""
     import cv2
     import numpy as np
 
@@ -216,7 +217,7 @@ def test_no_part_says_why(door, tmp_path, cli):
     for f in (zero / "depth").glob("*.png"):
         cv2.imwrite(str(f), np.zeros((H, W), np.uint16))
     code, _, err = cli(["learn", str(zero), "--out", str(tmp_path / "o1")])
-    assert code == 2 and "depth/000000.png" in err and "depth_scale" in err, err
+    assert code == 2 and "depth/000000.png: no depth readings" in err, err
     assert len(err.strip().splitlines()) == 1
 
     two = _copy_demo(door, tmp_path / "two", n=2)
@@ -238,3 +239,47 @@ def test_demo_command_small(tmp_path, cli):
     assert code == 0, err
     assert "learned vs ground truth" in out
     assert (tmp_path / "d" / "learned" / "model.urdf").exists()
+
+
+def test_demo_never_replaces_what_it_did_not_write(tmp_path, cli):
+    """`kinograph demo` replaces an earlier demo's demo/ and learned/ without --force, but not a
+    directory of the user's (their own recording in OUT/demo)."""
+    mine = tmp_path / "mine"
+    (mine / "demo").mkdir(parents=True)
+    (mine / "demo" / "notes.txt").write_text("my recording")
+    args = ["--width", "64", "--height", "48", "--frames", "12"]
+    code, _, err = cli(["demo", "--out", str(mine), *args])
+    assert code == 2 and "was not written by `kinograph demo`" in err
+    assert (mine / "demo" / "notes.txt").read_text() == "my recording"
+    ours = tmp_path / "ours"
+    for _ in range(2):  # the second run replaces the first one's outputs
+        code, _, err = cli(["demo", "--out", str(ours), *args])
+        assert "not empty" not in err and (ours / "demo" / "camera.json").is_file(), err
+
+
+def test_demo_scene_per_object():
+    """Each built-in's demo scene is its DEMO_SCENES demo of the paper preset."""
+    from kinograph.cli.learn import DEMO_SCENES, demo_seed
+    from kinograph.sim import builtin_names
+    from kinograph.sim.dataset import jobs_for
+
+    seeds = {j.name: j.seed for j in jobs_for("paper", 0)}
+    assert set(DEMO_SCENES) == set(builtin_names())
+    assert all(demo_seed(o) == seeds[n] for o, n in DEMO_SCENES.items())
+    assert demo_seed("office_chair") == 194365079  # the scene the README's demo shows
+
+
+def test_a_joint_tracked_in_few_frames_is_flagged():
+    """A joint whose value is known in under 3/4 of the frames gets a line: its range (and the
+    URDF limits) span only the tracked motion."""
+    from kinograph.cli.learn import coverage_lines
+    from kinograph.types import Joint, KinematicGraph
+
+    q = np.full(100, np.nan)
+    q[:40] = np.linspace(0.0, 0.4, 40)
+    door = Joint("world", "part1", "revolute", np.array([0, 1.0, 0]), np.zeros(3), (0.0, 0.4), q, {}, {}, "vision", {})
+    lid = Joint("world", "part2", "revolute", np.array([0, 1.0, 0]), np.zeros(3), (0.0, 0.4), np.zeros(100), {}, {},
+                "vision", {})
+    lines = coverage_lines(KinematicGraph(["world", "part1", "part2"], [door, lid], "camera0"))
+    assert lines == ["world → part1: joint value known in 40 of 100 frames (the part was not tracked in the rest): "
+                     "its range and the URDF limits cover only the tracked motion"]

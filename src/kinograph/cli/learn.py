@@ -43,10 +43,9 @@ def _pick_caption(demo, caption: Optional[str], captions_file: Optional[Path]) -
             raise InputError("--caption: the caption is empty")
         return caption
     if captions_file is not None:
-        try:
-            lines = [ln.strip() for ln in captions_file.read_text(encoding="utf-8-sig").splitlines() if ln.strip()]
-        except (OSError, UnicodeDecodeError) as e:
-            raise InputError(f"{captions_file}: cannot read ({e.__class__.__name__})") from None
+        from kinograph.io.demo import read_text_file  # worded like a demo's own captions.txt
+
+        lines = [ln.strip() for ln in read_text_file(captions_file).splitlines() if ln.strip()]
         if not lines:
             raise InputError(f"{captions_file}: no caption in the file")
         return lines[0]
@@ -77,6 +76,21 @@ def _learn_options(language: str, backend: str, up: str | None):
     return replace(opts, vision=vision, fusion=replace(opts.fusion, fit=replace(opts.fusion.fit, up=parse_up(up))))
 
 
+def coverage_lines(graph, min_fraction: float = 0.75) -> list[str]:
+    """One line per moving joint whose value is known in fewer than ``min_fraction`` of the frames
+    (its part, or its parent, was not tracked in the rest): its range — and the URDF's limits — span
+    only the motion seen while it was tracked."""
+    lines = []
+    for j in graph.joints:
+        if j.type == "rigid" or j.q is None or len(j.q) == 0:
+            continue
+        known = int(np.isfinite(np.asarray(j.q, float)).sum())
+        if known < min_fraction * len(j.q):
+            lines.append(f"{j.parent} → {j.child}: joint value known in {known} of {len(j.q)} frames (the part was "
+                         f"not tracked in the rest): its range and the URDF limits cover only the tracked motion")
+    return lines
+
+
 def position_only_parts(perception) -> list[str]:
     """Names of the parts reported position-only (their rotation was not observable)."""
     return [p.name for p in perception.parts if p.track.orientations is None]
@@ -88,12 +102,29 @@ def position_only_lines(perception) -> list[str]:
             f"is not observable; its joints were fitted on its positions" for name in position_only_parts(perception)]
 
 
+def _article(object: str) -> str:
+    """'a door', 'an office chair' (a model file: its name)."""
+    name = Path(object).stem if Path(object).suffix else object.replace("_", " ")
+    return ("an " if name[:1].lower() in "aeiou" else "a ") + name
+
+
+def replay_line(replay: dict) -> str:
+    """The URDF replay error in one line: over the moving parts, and per part when several."""
+    if not replay["parts"]:
+        return "URDF replay error: no moving part seen in two frames with its joint values known"
+    line = (f"URDF replay error (model vs perceived poses): median {1000 * replay['position_median_m']:.1f} mm, "
+            f"max {1000 * replay['position_max_m']:.1f} mm")
+    if len(replay["parts"]) > 1:
+        line += " (" + ", ".join(f"{p} {1000 * r['position_median_m']:.1f} mm" for p, r in replay["parts"].items()) + ")"
+    return line
+
+
 def run_learn(demo_path: Path, caption, captions_file, language: str, backend: str, out: Path, force: bool,
               console, quiet: bool = False, up: str | None = None):
     """Learn one demo and write graph.json, model.urdf and overlay.png atomically into ``out``."""
     from kinograph.export import write_graph_json, write_urdf
     from kinograph.export.overlay import overlay_png
-    from kinograph.export.replay import replay_error
+    from kinograph.export.replay import replay_summary
     from kinograph.fusion import caption_report
     from kinograph.cli.checks import check_input_dir, check_output_dir
     from kinograph.io.atomic import output_dir, write_bytes
@@ -128,11 +159,12 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
             "mentions": [m.to_dict() for m in result.mentions],
             "caption_report": report,
             "position_only_parts": position_only_parts(result.perception),
+            "coverage_warnings": coverage_lines(graph),
             "seconds": elapsed,
         }
         write_urdf(tmp / "model.urdf", graph, name=demo_path.resolve().name)
-        med, mx, rot = replay_error(tmp / "model.urdf", graph, result.perception.tracks())
-        extra["urdf_replay_error"] = {"position_median_m": med, "position_max_m": mx, "rotation_median_rad": rot}
+        replay = replay_summary(tmp / "model.urdf", graph, result.perception.tracks())
+        extra["urdf_replay_error"] = replay
         write_graph_json(tmp / "graph.json", graph, extra)
         write_bytes(tmp / "overlay.png", overlay_png(demo, result.perception, graph))
     if not quiet:
@@ -145,13 +177,13 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
                       _vec(j.origin), _range(j), j.evidence, held.get(j.params.get("axis_variant"), "—"))
         console.print(t)
         console.print("vertical (up, camera0): " + (_vec(result.up) if result.up is not None else "none (axes free)"))
-        for line in position_only_lines(result.perception):
+        for line in position_only_lines(result.perception) + coverage_lines(graph):
             console.print(line, markup=False)
         if text:
             console.print(f"caption ({language}): {text}")
             for line in report:
                 console.print(f"  {line}", markup=False)
-        console.print(f"URDF replay error: median {1000 * med:.1f} mm, max {1000 * mx:.1f} mm")
+        console.print(replay_line(replay), markup=False)
         console.print(f"wrote {out}/graph.json, {out}/model.urdf, {out}/overlay.png")
     return demo, result
 
@@ -178,22 +210,40 @@ def learn(
     run_learn(demo, caption, captions_file, language, backend, out, force, make_console(), up=up)
 
 
-# The demo's scene: the paper preset's office_chair_02 (`kinograph dataset --preset paper`). On the
-# office chair of seed 0 the backrest is tracked only while the seat is still, so whether it hangs
-# on the seat or on the floor is not observable (see tests/test_learn.py and docs/vision.md).
-DEMO_SEED = 194365079
+# The demo's scene per built-in object: one demo of the paper preset (`kinograph dataset --preset
+# paper`, dataset seed 0) — the first that the paper bench learns fully right (README, Table I),
+# else the first whose learned graph is a correct sub-graph, else the first (the monitors: none is
+# right). On the office chair of seed 0 the backrest is tracked only while the seat is still, so
+# whether it hangs on the seat or on the floor is not observable (tests/test_learn.py,
+# docs/vision.md); office_chair_02 shows both joints.
+DEMO_SCENES = {"door": "door_00", "chair": "chair_00", "refrigerator": "refrigerator_00", "microwave": "microwave_00",
+               "drawer": "drawer_00", "monitor": "monitor_00", "bicycle": "bicycle_00", "office_chair": "office_chair_02"}
+DEMO_MARKER = ".kinograph-demo"  # written into --out: a later `kinograph demo` may replace demo/ and learned/
+
+
+def demo_seed(object: str) -> int:
+    """Seed of ``kinograph demo --object OBJECT``'s scene: its DEMO_SCENES demo of the paper preset
+    (0 for a model file)."""
+    from kinograph.sim.dataset import jobs_for
+
+    name = DEMO_SCENES.get(object)
+    return next((j.seed for j in jobs_for("paper", 0) if j.name == name), 0)
 
 
 @app.command()
 def demo(
     object: str = typer.Option("office_chair", "--object", help="Built-in object to render (see `kinograph simulate --help`)."),
     out: Path = typer.Option(Path("kinograph-demo"), "--out", help="Where the demo and the learned model go."),
-    seed: int = typer.Option(DEMO_SEED, help="Seed of the rendered scene (default: the paper preset's office_chair_02)."),
+    seed: Optional[int] = typer.Option(None, help=(
+        "Seed of the rendered scene (default: per object, one demo of the paper preset — office_chair_02, door_00, "
+        "drawer_00, …; see DEMO_SCENES in kinograph/cli/learn.py).")),
     width: int = typer.Option(640, help="Image width."),
     height: int = typer.Option(480, help="Image height."),
     frames: Optional[int] = typer.Option(None, help="Number of frames (default: the object's natural motion)."),
     language: str = typer.Option("hard", "--language", help=LANGUAGE_HELP),
-    force: bool = typer.Option(True, "--force/--no-force", help="Replace an earlier demo in --out."),
+    force: bool = typer.Option(False, "--force", help=(
+        "Replace --out's demo/ and learned/ even if --out was not written by `kinograph demo` (an earlier demo's "
+        "are replaced without it).")),
 ) -> None:
     """The built-in default: render a narrated demonstration, learn it, show it beside the ground truth."""
     from kinograph.errors import InputError
@@ -205,6 +255,7 @@ def demo(
     from kinograph.sim.core import check_render_settings
 
     console = make_console()
+    seed = demo_seed(object) if seed is None else seed
     # every option is checked before the rendering starts: a bad one leaves nothing behind
     check_seed(seed)
     check_learn_options(language, "glove")
@@ -212,21 +263,25 @@ def demo(
         raise InputError(f"--object: unknown object {object!r}; built-ins: {', '.join(builtin_names())}")
     check_render_settings(width, height, frames)
     check_output_dir(out, replaced=False)
-    if out.exists() and any(out.iterdir()) and not force:
-        raise InputError(f"{out}: directory is not empty (use --force to replace it)")
+    ours = (out / DEMO_MARKER).is_file()
+    if out.exists() and any(out.iterdir()) and not (ours or force):
+        raise InputError(f"{out}: directory is not empty and was not written by `kinograph demo` "
+                         f"(use --force to replace its demo/ and learned/, or another --out)")
     for sub in ("demo", "learned"):
         check_output_dir(out / sub, force=True)
     out.mkdir(parents=True, exist_ok=True)
+    (out / DEMO_MARKER).write_text("written by `kinograph demo`: a later run replaces demo/ and learned/ here\n")
     t0 = time.perf_counter()
     with console.status(f"rendering a narrated {object} demonstration ({width}×{height})…"):
         sim = simulate(object, out / "demo", seed=seed, frames=frames, width=width, height=height, force=True)
-    console.print(f"rendered {sim.n_frames} frames of a {object} in {time.perf_counter() - t0:.1f} s → {out / 'demo'}")
+    console.print(f"rendered {sim.n_frames} frames of {_article(object)} in {time.perf_counter() - t0:.1f} s → {out / 'demo'}")
     d, result = run_learn(out / "demo", None, None, language, "glove", out / "learned", True, console)
     gt = d.groundtruth
     t = Table(title="learned vs ground truth")
     for c in ("true joint", "true type", "learned joint", "learned type", "axis error"):
         t.add_column(c)
-    for c in compare(result.graph, result.perception, gt):
+    rows = compare(result.graph, result.perception, gt)
+    for c in rows:
         ok = c.learned_type == c.truth_type
         t.add_row(
             f"{c.truth_parent} → {c.truth_child}", c.truth_type,
@@ -235,5 +290,9 @@ def demo(
             "—" if c.axis_error_deg is None else f"{c.axis_error_deg:.1f}°",
         )
     console.print(t)
+    if any(not c.learned_child for c in rows):
+        console.print("(not found): no learned joint links the learned parts that match these two (a learned part "
+                      "matches a true one when it follows its motion within 5 cm / 15°, median over the video and "
+                      "over the frames where it moves)")
     console.print(f"total {time.perf_counter() - t0:.1f} s. Outputs: {out / 'demo'} (the RGB-D demo), "
                   f"{out / 'learned'} (graph.json, model.urdf, overlay.png)")

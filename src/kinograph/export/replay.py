@@ -13,12 +13,36 @@ from kinograph.types import KinematicGraph, PoseTrack
 
 
 def replay_error(urdf_path: str | Path, graph: KinematicGraph, tracks: dict[str, PoseTrack]):
-    """Median / max position error (m) and median orientation error (rad) over all parts and frames.
+    """Median / max position error (m) and median orientation error (rad) over the moving parts'
+    frames (see :func:`replay_errors`; NaN when no part could be compared)."""
+    errs = replay_errors(urdf_path, graph, tracks)
+    if not errs:
+        return float("nan"), float("nan"), float("nan")
+    pos = np.concatenate([p for p, _ in errs.values()])
+    rot = np.concatenate([r for _, r in errs.values()])
+    return float(np.median(pos)), float(np.max(pos)), float(np.median(rot))
+
+
+def replay_summary(urdf_path: str | Path, graph: KinematicGraph, tracks: dict[str, PoseTrack]) -> dict:
+    """JSON-ready replay errors: the overall median / max (m) and median rotation (rad), and the
+    same per part with the number of frames compared."""
+    errs = replay_errors(urdf_path, graph, tracks)
+    parts = {p: {"position_median_m": float(np.median(e)), "position_max_m": float(np.max(e)),
+                 "rotation_median_rad": float(np.median(r)), "frames": int(len(e))} for p, (e, r) in errs.items()}
+    med, mx, rot = replay_error(urdf_path, graph, tracks) if errs else (float("nan"),) * 3
+    return {"position_median_m": med, "position_max_m": mx, "rotation_median_rad": rot, "parts": parts}
+
+
+def replay_errors(urdf_path: str | Path, graph: KinematicGraph,
+                  tracks: dict[str, PoseTrack]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per moving part: position errors (m) and orientation errors (rad), one per compared frame.
 
     Per part, from its first frame f0 where it is seen and the joint values between it and the root
     are known: the observed pose P(t) is compared with the URDF's forward kinematics,
-    L(t)·L(f0)⁻¹·P(f0), at the graph's joint values q(t). Frames where the part is unseen or one of
-    its chain's q is unknown are skipped; parts seen at different times each keep their frames.
+    L(t)·L(f0)⁻¹·P(f0), at the graph's joint values q(t), at every later such frame (f0 itself
+    agrees by construction and is not counted). Frames where the part is unseen or one of its
+    chain's q is unknown are skipped; parts seen at different times each keep their frames. The
+    root (the static scene, a child of no joint) and position-only parts are not compared.
     """
     import mujoco
 
@@ -56,22 +80,19 @@ def replay_error(urdf_path: str | Path, graph: KinematicGraph, tracks: dict[str,
             if chain_known[p][t]:
                 link_p[p][t] = data.xpos[bid]
                 link_q[p][t] = np.roll(data.xquat[bid], -1)  # MuJoCo (w, x, y, z) → (x, y, z, w)
-    pos_err, rot_err = [], []
+    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for part, tr in tracks.items():
-        if tr.orientations is None:
+        if tr.orientations is None or part not in parent:
             continue
         ok = np.flatnonzero(chain_known[part] & tr.valid)
-        if len(ok) == 0:
+        if len(ok) < 2:
             continue
-        f0 = ok[0]
+        f0, ok = ok[0], ok[1:]
         # motion of the link since f0, applied to the observed pose at f0
         ip, iq = se3.invert(link_p[part][f0], link_q[part][f0])
         mp, mq = se3.compose(link_p[part][ok], link_q[part][ok], np.broadcast_to(ip, (len(ok), 3)),
                              np.broadcast_to(iq, (len(ok), 4)))
         pp, pq = se3.compose(mp, mq, np.broadcast_to(tr.positions[f0], (len(ok), 3)),
                              np.broadcast_to(tr.orientations[f0], (len(ok), 4)))
-        pos_err.extend(np.linalg.norm(pp - tr.positions[ok], axis=1).tolist())
-        rot_err.extend(se3.quat_angle(pq, tr.orientations[ok]).tolist())
-    if not pos_err:
-        return float("nan"), float("nan"), float("nan")
-    return float(np.median(pos_err)), float(np.max(pos_err)), float(np.median(rot_err))
+        out[part] = (np.linalg.norm(pp - tr.positions[ok], axis=1), np.asarray(se3.quat_angle(pq, tr.orientations[ok])))
+    return out

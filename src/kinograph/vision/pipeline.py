@@ -1018,10 +1018,13 @@ def why_no_parts(p: Perception, config: VisionConfig = VisionConfig()) -> str:
     """One line saying why ``p`` has no part: too few frames, depth outside the working range
     (wrong depth_scale?), no trackable texture, or what the clusters were rejected for."""
     if p.n_frames < config.min_track_frames:
-        return f"only {p.n_frames} frames; a part must be seen in at least {config.min_track_frames}"
+        return (f"only {p.n_frames} frame{'s' if p.n_frames != 1 else ''}; a part must be seen in at least "
+                f"{config.min_track_frames}")
     frac = p.stats.get("depth_in_range")
     if frac is not None and frac < 0.05:
         med = p.stats.get("depth_median_m", 0.0)
+        if not med:
+            return "depth/000000.png: no depth readings (every pixel is 0 = no reading)"
         return (f"depth/000000.png: {100 * frac:.1f} % of the pixels have depth in {config.min_depth:g}–"
                 f"{config.max_depth:g} m (median reading {med:.3g} m): check depth_scale in camera.json")
     if p.trajectories.n_tracks == 0:
@@ -1032,8 +1035,9 @@ def why_no_parts(p: Perception, config: VisionConfig = VisionConfig()) -> str:
     for r in p.rejected:
         key = r.reason.split(" (")[0].split(";")[0]
         counts[key] = counts.get(key, 0) + 1
-    return "nothing in the video moves rigidly (moving clusters rejected: " + ", ".join(
-        f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1])) + ")"
+    return ("features moved, but no cluster of them passed as a rigidly moving part (rejected: " + ", ".join(
+        f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1]))
+        + "; docs/vision.md lists the rules — texture-poor or mostly occluded parts are the usual cause)")
 
 
 def track_to_dict(tr: PoseTrack) -> dict[str, Any]:
