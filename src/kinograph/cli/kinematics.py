@@ -66,15 +66,31 @@ def _read_tracks(files: list[Path]):
     return tracks
 
 
+def _short_names(files) -> list[str]:
+    """Several files: each as its path below their common directory's parent (``drawer_one/004.log``,
+    not ten rows of the same long prefix); one file: as given."""
+    import os
+
+    if len(files) < 2:
+        return [str(f) for f in files]
+    try:
+        parent = Path(os.path.commonpath([str(Path(f).resolve().parent) for f in files])).parent
+        return [str(Path(f).resolve().relative_to(parent)) for f in files]
+    except ValueError:  # different drives
+        return [str(f) for f in files]
+
+
 def _fmt_vec(v) -> str:
     return "[" + ", ".join(f"{x:+.3f}" for x in v) + "]"
 
 
 def _fmt_range(kind: str, r) -> str:
+    from kinograph.export.urdf import fixed_point
+
     if kind == "revolute":
-        return f"{np.degrees(r[0]):.1f}° … {np.degrees(r[1]):.1f}°"
+        return f"{fixed_point(np.degrees(r[0]), 1)}° … {fixed_point(np.degrees(r[1]), 1)}°"
     if kind == "prismatic":
-        return f"{r[0]:.3f} … {r[1]:.3f} m"
+        return f"{fixed_point(r[0], 3)} … {fixed_point(r[1], 3)} m"
     return "—"
 
 
@@ -146,12 +162,15 @@ def fit(
     console = make_console()
     table = Table(title="kinograph fit — lowest BIC wins", show_lines=False)
     for col in ("file", "n", "type", "axis", "origin", "range", "BIC rigid", "BIC prism.", "BIC revol.", "pos err"):
-        table.add_column(col, justify="right" if col.startswith(("n", "BIC", "pos")) else "left")
-    for f, t, sel in results:
+        # a narrow terminal folds the file name instead of cutting it to "src/kinograph/da…"
+        table.add_column(col, justify="right" if col.startswith(("n", "BIC", "pos")) else "left",
+                         overflow="fold" if col == "file" else "ellipsis")
+    names = _short_names([f for f, _, _ in results])
+    for (f, t, sel), name in zip(results, names):
         b = sel.best
         bics = [sel.models[k].bic for k in ("rigid", "prismatic", "revolute")]
         table.add_row(
-            str(f),
+            name,
             str(len(t)),
             f"[bold]{b.type}[/bold]",
             _fmt_vec(b.axis) if b.type != "rigid" else "—",
@@ -174,7 +193,7 @@ def structure(
 ) -> None:
     """Select the kinematic structure of K parts: every pair fitted, minimum spanning tree over −log p.
 
-    Parts are named after the file names (without extension). A part named ``background`` is the root.
+    Parts are named after the file names (without extension). A part named ``world`` or ``background`` (the static scene) is the root.
     Axes and origins are in the frame of the input tracks, at the first frame.
     """
     from kinograph.errors import InputError

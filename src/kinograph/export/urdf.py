@@ -25,6 +25,12 @@ def _name(s: str) -> str:
     return re.sub(r"[^A-Za-z0-9_]", "_", s) or "part"
 
 
+def fixed_point(x: float, digits: int = 6) -> str:
+    """Fixed-point text of ``x`` without a negative zero (-0.000000 → 0.000000)."""
+    text = f"{x:.{digits}f}"
+    return text[1:] if text.startswith("-") and float(text) == 0.0 else text
+
+
 def link_frames(graph: KinematicGraph) -> dict[str, np.ndarray]:
     """World position (graph frame, first frame) of every link's origin. Roots sit at the origin."""
     origin = {p: np.zeros(3) for p in graph.parts}
@@ -53,12 +59,12 @@ def graph_to_urdf(graph: KinematicGraph, name: str = "kinograph_object") -> str:
         lines.append(f"  <joint name={quoteattr(_name(j.parent) + '__' + _name(j.child))} type={quoteattr(kind)}>")
         lines.append(f"    <parent link={quoteattr(_name(j.parent))}/>")
         lines.append(f"    <child link={quoteattr(_name(j.child))}/>")
-        lines.append(f'    <origin xyz="{xyz[0]:.6f} {xyz[1]:.6f} {xyz[2]:.6f}" rpy="0 0 0"/>')
+        lines.append(f'    <origin xyz="{fixed_point(xyz[0])} {fixed_point(xyz[1])} {fixed_point(xyz[2])}" rpy="0 0 0"/>')
         if kind != "fixed":
             a = np.asarray(j.axis, float)
             lo, hi = float(j.range[0]), float(j.range[1])
-            lines.append(f'    <axis xyz="{a[0]:.9f} {a[1]:.9f} {a[2]:.9f}"/>')
-            lines.append(f'    <limit lower="{lo:.6f}" upper="{hi:.6f}" effort="10" velocity="1"/>')
+            lines.append(f'    <axis xyz="{fixed_point(a[0], 9)} {fixed_point(a[1], 9)} {fixed_point(a[2], 9)}"/>')
+            lines.append(f'    <limit lower="{fixed_point(lo)}" upper="{fixed_point(hi)}" effort="10" velocity="1"/>')
         lines.append("  </joint>")
     lines.append("</robot>")
     return "\n".join(lines) + "\n"
