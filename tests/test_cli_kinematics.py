@@ -89,6 +89,25 @@ def test_structure_different_lengths(tmp_path, cli):
     assert code == 2 and "b.log: has 3 poses but" in err and "synchronized" in err
 
 
+def test_structure_names_a_missing_or_repeated_file(tmp_path, cli):
+    a = tmp_path / "a.log"
+    a.write_text("0 0 0\n0 0 1\n0 0 2\n0 0 3\n")
+    code, _, err = cli(["structure", str(tmp_path / "nope.log")])
+    assert code == 2 and err.strip() == f"kinograph: {tmp_path / 'nope.log'}: no such file"
+    code, _, err = cli(["structure", str(a), str(tmp_path / "." / "a.log")])  # the same file twice
+    assert code == 2 and "a.log: given twice" in err
+
+
+def test_fit_names_several_files_below_their_common_directory(tmp_path, cli):
+    for d in ("one", "two"):
+        (tmp_path / "deep" / "path" / d).mkdir(parents=True)
+        (tmp_path / "deep" / "path" / d / "001.log").write_text("".join(f"{0.01 * i} 0 0\n" for i in range(12)))
+    code, out, err = cli(["fit", str(tmp_path / "deep" / "path" / "one" / "001.log"),
+                          str(tmp_path / "deep" / "path" / "two" / "001.log")])
+    assert code == 0, err
+    assert "one/001.log" in out and "two/001.log" in out and "deep" not in out
+
+
 def test_console_script_help():
     r = subprocess.run([sys.executable, "-m", "kinograph", "fit", "--help"], capture_output=True, text=True)
     assert r.returncode == 0 and "--sigma-pos" in r.stdout

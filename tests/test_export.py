@@ -39,6 +39,22 @@ def test_replay_error_is_the_moving_parts_own(tmp_path):
     assert abs(med - 0.03) < 1e-3 and abs(mx - 0.03) < 1e-3 and rot < 1e-4, (med, mx, rot)
 
 
+def test_urdf_links_named_after_labels(tmp_path):
+    """Links take the caption's nouns where given (valid, unique names); the replay finds them."""
+    from kinograph.export.urdf import link_names
+
+    tracks, _ = chain_tracks(n=120, seed=3, noise=0.0, rot_noise=0.0)
+    graph = select_structure(tracks, FitConfig(sigma_pos=0.002, sigma_rot=0.01))
+    labels = {"lid": "lid door", "slider": "lid-door"}  # both sanitise to lid_door
+    assert link_names(graph, labels) == {"background": "background", "lid": "lid_door", "slider": "lid_door_2"}
+    write_urdf(tmp_path / "m.urdf", graph, labels=labels)
+    root = ET.parse(tmp_path / "m.urdf").getroot()
+    assert [li.get("name") for li in root.findall("link")] == ["background", "lid_door", "lid_door_2"]
+    assert {j.get("name") for j in root.findall("joint")} == {"background__lid_door", "lid_door__lid_door_2"}
+    med, mx, rot = replay_error(tmp_path / "m.urdf", graph, tracks, labels)
+    assert mx < 1e-4 and rot < 1e-4
+
+
 def test_urdf_round_trip(tmp_path):
     tracks, _ = chain_tracks(n=200, seed=4, noise=0.002)
     graph = select_structure(tracks, FitConfig(sigma_pos=0.003, sigma_rot=0.01))

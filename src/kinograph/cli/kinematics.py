@@ -202,6 +202,12 @@ def structure(
     from kinograph.cli.checks import check_seed
 
     check_seed(seed)
+    for f in files:  # a missing file is named before the count is judged
+        if not f.exists():
+            raise InputError(f"{f}: no such file")
+    same = next((f for i, f in enumerate(files) if f.resolve() in {g.resolve() for g in files[:i]}), None)
+    if same is not None:
+        raise InputError(f"{same}: given twice (one track file per part)")
     if len(files) < 2:
         raise InputError("structure needs at least 2 track files (one per part)")
     cfg = FitConfig(

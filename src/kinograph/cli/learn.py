@@ -123,6 +123,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
               console, quiet: bool = False, up: str | None = None):
     """Learn one demo and write graph.json, model.urdf and overlay.png atomically into ``out``."""
     from kinograph.export import write_graph_json, write_urdf
+    from kinograph.export.urdf import link_names
     from kinograph.export.overlay import overlay_png
     from kinograph.export.replay import replay_summary
     from kinograph.fusion import caption_report
@@ -162,8 +163,11 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
             "coverage_warnings": coverage_lines(graph),
             "seconds": elapsed,
         }
-        write_urdf(tmp / "model.urdf", graph, name=demo_path.resolve().name)
-        replay = replay_summary(tmp / "model.urdf", graph, result.perception.tracks())
+        # URDF links named after the caption's nouns where it named a part ('seat', 'backrest')
+        labels = {part: noun for noun, part in result.fusion.assignment.items()} if captioned else {}
+        extra["urdf_links"] = link_names(graph, labels)
+        write_urdf(tmp / "model.urdf", graph, name=demo_path.resolve().name, labels=labels)
+        replay = replay_summary(tmp / "model.urdf", graph, result.perception.tracks(), labels)
         extra["urdf_replay_error"] = replay
         write_graph_json(tmp / "graph.json", graph, extra)
         write_bytes(tmp / "overlay.png", overlay_png(demo, result.perception, graph))

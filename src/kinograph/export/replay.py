@@ -7,15 +7,16 @@ from pathlib import Path
 
 import numpy as np
 
-from kinograph.export.urdf import _name
+from kinograph.export.urdf import link_names
 from kinograph.kinematics import se3
 from kinograph.types import KinematicGraph, PoseTrack
 
 
-def replay_error(urdf_path: str | Path, graph: KinematicGraph, tracks: dict[str, PoseTrack]):
+def replay_error(urdf_path: str | Path, graph: KinematicGraph, tracks: dict[str, PoseTrack],
+                 labels: dict[str, str] | None = None):
     """Median / max position error (m) and median orientation error (rad) over the moving parts'
     frames (see :func:`replay_errors`; NaN when no part could be compared)."""
-    errs = replay_errors(urdf_path, graph, tracks)
+    errs = replay_errors(urdf_path, graph, tracks, labels)
     if not errs:
         return float("nan"), float("nan"), float("nan")
     pos = np.concatenate([p for p, _ in errs.values()])
@@ -23,18 +24,19 @@ def replay_error(urdf_path: str | Path, graph: KinematicGraph, tracks: dict[str,
     return float(np.median(pos)), float(np.max(pos)), float(np.median(rot))
 
 
-def replay_summary(urdf_path: str | Path, graph: KinematicGraph, tracks: dict[str, PoseTrack]) -> dict:
+def replay_summary(urdf_path: str | Path, graph: KinematicGraph, tracks: dict[str, PoseTrack],
+                   labels: dict[str, str] | None = None) -> dict:
     """JSON-ready replay errors: the overall median / max (m) and median rotation (rad), and the
     same per part with the number of frames compared."""
-    errs = replay_errors(urdf_path, graph, tracks)
+    errs = replay_errors(urdf_path, graph, tracks, labels)
     parts = {p: {"position_median_m": float(np.median(e)), "position_max_m": float(np.max(e)),
                  "rotation_median_rad": float(np.median(r)), "frames": int(len(e))} for p, (e, r) in errs.items()}
-    med, mx, rot = replay_error(urdf_path, graph, tracks) if errs else (float("nan"),) * 3
+    med, mx, rot = replay_error(urdf_path, graph, tracks, labels) if errs else (float("nan"),) * 3
     return {"position_median_m": med, "position_max_m": mx, "rotation_median_rad": rot, "parts": parts}
 
 
-def replay_errors(urdf_path: str | Path, graph: KinematicGraph,
-                  tracks: dict[str, PoseTrack]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def replay_errors(urdf_path: str | Path, graph: KinematicGraph, tracks: dict[str, PoseTrack],
+                  labels: dict[str, str] | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Per moving part: position errors (m) and orientation errors (rad), one per compared frame.
 
     Per part, from its first frame f0 where it is seen and the joint values between it and the root
@@ -43,18 +45,21 @@ def replay_errors(urdf_path: str | Path, graph: KinematicGraph,
     agrees by construction and is not counted). Frames where the part is unseen or one of its
     chain's q is unknown are skipped; parts seen at different times each keep their frames. The
     root (the static scene, a child of no joint) and position-only parts are not compared.
+    ``labels``: the link names the URDF was written with (:func:`kinograph.export.urdf.link_names`).
     """
     import mujoco
 
     model = mujoco.MjModel.from_xml_path(str(urdf_path))
+    links = link_names(graph, labels)
     data = mujoco.MjData(model)
     n = len(next(iter(tracks.values())))
     joints = []
     for j in graph.joints:
         if j.type != "rigid":
-            jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, _name(j.parent) + "__" + _name(j.child))
+            jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, links[j.parent] + "__" + links[j.child])
             joints.append((j, model.jnt_qposadr[jid]))
-    bodies = {p: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, _name(p)) for p in tracks}
+    tracks = {p: t for p, t in tracks.items() if p in links}  # parts of the graph only
+    bodies = {p: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, links[p]) for p in tracks}
     # a part's pose depends only on the joints between it and the root: it is known in the frames
     # where those are (parts seen at different times each keep their own frames)
     parent = {j.child: j for j in graph.joints}

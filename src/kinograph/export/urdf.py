@@ -31,6 +31,22 @@ def fixed_point(x: float, digits: int = 6) -> str:
     return text[1:] if text.startswith("-") and float(text) == 0.0 else text
 
 
+def link_names(graph: KinematicGraph, labels: dict[str, str] | None = None) -> dict[str, str]:
+    """The URDF link name of every part: its label when given (the caption's noun for it, 'seat'),
+    else its name ('part1'), as a valid name (characters other than [A-Za-z0-9_] become '_') made
+    unique in graph order (a clash gets _2, _3, ...)."""
+    out: dict[str, str] = {}
+    used: set[str] = set()
+    for p in graph.parts:
+        base = _name((labels or {}).get(p, p))
+        name, i = base, 2
+        while name in used:
+            name, i = f"{base}_{i}", i + 1
+        used.add(name)
+        out[p] = name
+    return out
+
+
 def link_frames(graph: KinematicGraph) -> dict[str, np.ndarray]:
     """World position (graph frame, first frame) of every link's origin. Roots sit at the origin."""
     origin = {p: np.zeros(3) for p in graph.parts}
@@ -39,13 +55,16 @@ def link_frames(graph: KinematicGraph) -> dict[str, np.ndarray]:
     return origin
 
 
-def graph_to_urdf(graph: KinematicGraph, name: str = "kinograph_object") -> str:
+def graph_to_urdf(graph: KinematicGraph, name: str = "kinograph_object", labels: dict[str, str] | None = None) -> str:
+    """URDF text of ``graph``; links named by :func:`link_names` (``labels``: part -> name), joints
+    ``<parent link>__<child link>``."""
     frames = link_frames(graph)
+    links = link_names(graph, labels)
     lines = ['<?xml version="1.0"?>', f"<robot name={quoteattr(_name(name))}>"]
     lines.append('  <mujoco><compiler discardvisual="false" fusestatic="false" balanceinertia="true"/></mujoco>')
     for p in graph.parts:
         lines += [
-            f"  <link name={quoteattr(_name(p))}>",
+            f"  <link name={quoteattr(links[p])}>",
             "    <inertial>",
             '      <origin xyz="0 0 0" rpy="0 0 0"/>',
             '      <mass value="0.1"/>',
@@ -56,9 +75,9 @@ def graph_to_urdf(graph: KinematicGraph, name: str = "kinograph_object") -> str:
     for j in graph.joints:
         kind = _URDF_TYPE[j.type]
         xyz = frames[j.child] - frames[j.parent]
-        lines.append(f"  <joint name={quoteattr(_name(j.parent) + '__' + _name(j.child))} type={quoteattr(kind)}>")
-        lines.append(f"    <parent link={quoteattr(_name(j.parent))}/>")
-        lines.append(f"    <child link={quoteattr(_name(j.child))}/>")
+        lines.append(f"  <joint name={quoteattr(links[j.parent] + '__' + links[j.child])} type={quoteattr(kind)}>")
+        lines.append(f"    <parent link={quoteattr(links[j.parent])}/>")
+        lines.append(f"    <child link={quoteattr(links[j.child])}/>")
         lines.append(f'    <origin xyz="{fixed_point(xyz[0])} {fixed_point(xyz[1])} {fixed_point(xyz[2])}" rpy="0 0 0"/>')
         if kind != "fixed":
             a = np.asarray(j.axis, float)
@@ -70,5 +89,6 @@ def graph_to_urdf(graph: KinematicGraph, name: str = "kinograph_object") -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_urdf(path: str | Path, graph: KinematicGraph, name: str = "kinograph_object") -> None:
-    write_text(path, graph_to_urdf(graph, name))
+def write_urdf(path: str | Path, graph: KinematicGraph, name: str = "kinograph_object",
+               labels: dict[str, str] | None = None) -> None:
+    write_text(path, graph_to_urdf(graph, name, labels))
