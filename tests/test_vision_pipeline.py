@@ -119,10 +119,28 @@ def test_tag_finder_follows_a_moving_tag_in_windows():
     finder = TagFinder(full_every=5)
     for f in range(12):
         gray = cv2.cvtColor(scene.render(f)[0], cv2.COLOR_RGB2GRAY)
-        full = detect_tags(gray)
         got = finder(gray)
+        full = detect_tags(gray, upsample=finder.upsample)
         assert [d.id for d in got] == [d.id for d in full] == [7]
         assert np.abs(got[0].corners - full[0].corners).max() < 0.5
+
+
+def test_a_small_tag_is_found_on_the_enlarged_image():
+    """A tag about 20 px across (2.5 px per cell) is decoded on the image enlarged twice, and its
+    corners are mapped back to the image's pixels (within 0.5 px of the projected true corners)."""
+    img = S.apriltag_image(7, 120, 20)
+    rot = np.diag([1.0, -1.0, -1.0])
+    t = np.array([0.02, 0.01, 2.4])
+    scene = S.Scene([S.Patch("wall", (4, 3), lambda f: (np.eye(3), np.array([0, 0, 3.0])), 1, "world"),
+                     S.Patch("tag", (0.2, 0.2), lambda f: (rot, t), 0, "tag", img)], INTR)
+    gray = cv2.cvtColor(scene.render(0)[0], cv2.COLOR_RGB2GRAY)
+    dets = detect_tags(gray, upsample=2)
+    assert [d.id for d in dets] == [7]
+    h = 0.2 * 120 / 160 / 2  # half the black square
+    corners = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]]) @ rot.T + t
+    px = np.column_stack([INTR.fx * corners[:, 0] / corners[:, 2] + INTR.cx, INTR.fy * corners[:, 1] / corners[:, 2] + INTR.cy])
+    assert np.linalg.norm(px[0] - px[1]) < 26  # small: about 20 px
+    assert np.abs(dets[0].corners - px).max() < 0.5
 
 
 # ------------------------------------------------------------------------------------ the CLI

@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from kinograph.cli import app, bench_app
+from kinograph.cli import app, bench_app, console as make_console
 
 
 def _progress(label: str, enabled: bool = True):
@@ -90,10 +90,9 @@ def perceive(
     if json_out:
         typer.echo(json.dumps(doc, allow_nan=False))
         return
-    from rich.console import Console
     from rich.table import Table
 
-    con = Console()
+    con = make_console()
     con.print(f"[bold]{demo}[/]: {p.n_frames} frames, {p.trajectories.n_tracks} trajectories, "
               f"N_v = [bold]{p.n_parts}[/] part(s)")
     t = Table("part", "trajectories", "frames seen", "max motion [m]", "max rotation [deg]", "rigid rms [mm]")
@@ -136,10 +135,9 @@ def tags(
     if json_out:
         typer.echo(json.dumps(doc))
         return
-    from rich.console import Console
     from rich.table import Table
 
-    con = Console()
+    con = make_console()
     con.print(f"[bold]{demo}[/]: {d.n_frames} frames, N* = [bold]{res.n_tags}[/] tag(s) seen: "
               + ", ".join(f"tag{i} ({n} frames{', ' + res.tag_parts[i] if i in res.tag_parts else ''})" for i, n in res.detections.items()))
     t = Table("parent", "child", "type", "axis", "range")

@@ -51,15 +51,27 @@ def make_detector() -> "cv2.aruco.ArucoDetector":
     return cv2.aruco.ArucoDetector(dictionary, params)
 
 
-def detect_tags(gray: np.ndarray, detector=None) -> list[TagDetection]:
-    """Detect AprilTag 36h11 markers in a grayscale (or RGB) uint8 image."""
+def detect_tags(gray: np.ndarray, detector=None, upsample: int = 1) -> list[TagDetection]:
+    """Detect AprilTag 36h11 markers in a grayscale (or RGB) uint8 image, on the image enlarged
+    ``upsample`` times (bilinear) when > 1: a tag 20–30 px across has 2–4 px per cell, too few for
+    the quad and bit decoding at their native scale; its corners are mapped back to the image."""
     if gray.ndim == 3:
         gray = cv2.cvtColor(gray, cv2.COLOR_RGB2GRAY)
     detector = make_detector() if detector is None else detector
+    s = max(int(upsample), 1)
+    if s > 1:
+        gray = cv2.resize(gray, None, fx=s, fy=s, interpolation=cv2.INTER_LINEAR)
     corners, ids, _ = detector.detectMarkers(gray)
     if ids is None:
         return []
-    return [TagDetection(int(i), np.asarray(c, float).reshape(4, 2)) for i, c in zip(ids.ravel(), corners)]
+    # pixel centres at integers: x in the enlarged image is (x + 0.5) / s - 0.5 in the original
+    return [TagDetection(int(i), (np.asarray(c, float).reshape(4, 2) + 0.5) / s - 0.5) for i, c in zip(ids.ravel(), corners)]
+
+
+def auto_upsample(shape: tuple[int, ...]) -> int:
+    """Detection scale for an image of ``shape``: 2 up to 1024 px on its longer side (VGA-class
+    RGB-D cameras, where tags are small), else 1."""
+    return 2 if max(shape[:2]) <= 1024 else 1
 
 
 class TagFinder:
@@ -68,10 +80,11 @@ class TagFinder:
     grown by one tag width and at least ``margin`` px). A tag entering the view is found at the
     next full pass (≤ ``full_every`` − 1 frames late); a followed tag costs a crop, not the frame."""
 
-    def __init__(self, full_every: int = 10, margin: int = 24, detector=None):
+    def __init__(self, full_every: int = 10, margin: int = 24, detector=None, upsample: int | None = None):
         self.full_every = max(int(full_every), 1)
         self.margin = int(margin)
         self.detector = make_detector() if detector is None else detector
+        self.upsample = upsample  # None: auto_upsample of the first image
         self._k = 0
         self._last: dict[int, tuple[TagDetection, int]] = {}  # id -> (last detection, frames since)
 
@@ -80,8 +93,10 @@ class TagFinder:
             gray = cv2.cvtColor(gray, cv2.COLOR_RGB2GRAY)
         full = self._k % self.full_every == 0
         self._k += 1
+        if self.upsample is None:
+            self.upsample = auto_upsample(gray.shape)
         if full:
-            found = detect_tags(gray, self.detector)
+            found = detect_tags(gray, self.detector, self.upsample)
         else:
             H, W = gray.shape
             found = []
@@ -96,7 +111,7 @@ class TagFinder:
                 x1, y1 = int(min(np.ceil(hi[0] + g), W)), int(min(np.ceil(hi[1] + g), H))
                 if x1 - x0 < 16 or y1 - y0 < 16:
                     continue
-                for e in detect_tags(np.ascontiguousarray(gray[y0:y1, x0:x1]), self.detector):
+                for e in detect_tags(np.ascontiguousarray(gray[y0:y1, x0:x1]), self.detector, self.upsample):
                     if e.id not in seen:
                         seen.add(e.id)
                         found.append(TagDetection(e.id, e.corners + np.array([x0, y0], float)))
