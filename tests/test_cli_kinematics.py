@@ -94,7 +94,8 @@ def test_structure_names_a_missing_or_repeated_file(tmp_path, cli):
     a.write_text("0 0 0\n0 0 1\n0 0 2\n0 0 3\n")
     code, _, err = cli(["structure", str(tmp_path / "nope.log")])
     assert code == 2 and err.strip() == f"kinograph: {tmp_path / 'nope.log'}: no such file"
-    code, _, err = cli(["structure", str(a), str(tmp_path / "." / "a.log")])  # the same file twice
+    (tmp_path / "sub").mkdir()
+    code, _, err = cli(["structure", str(a), f"{tmp_path}/sub/../a.log"])  # the same file twice
     assert code == 2 and "a.log: given twice" in err
 
 

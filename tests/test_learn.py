@@ -252,9 +252,12 @@ def test_demo_never_replaces_what_it_did_not_write(tmp_path, cli):
     assert code == 2 and "was not written by `kinograph demo`" in err
     assert (mine / "demo" / "notes.txt").read_text() == "my recording"
     ours = tmp_path / "ours"
+    inodes = []
     for _ in range(2):  # the second run replaces the first one's outputs
         code, _, err = cli(["demo", "--out", str(ours), *args])
         assert "not empty" not in err and (ours / "demo" / "camera.json").is_file(), err
+        inodes.append((ours / "demo" / "camera.json").stat().st_ino)
+    assert inodes[0] != inodes[1]  # rendered again
 
 
 def test_demo_scene_per_object():
@@ -281,5 +284,5 @@ def test_a_joint_tracked_in_few_frames_is_flagged():
     lid = Joint("world", "part2", "revolute", np.array([0, 1.0, 0]), np.zeros(3), (0.0, 0.4), np.zeros(100), {}, {},
                 "vision", {})
     lines = coverage_lines(KinematicGraph(["world", "part1", "part2"], [door, lid], "camera0"))
-    assert lines == ["world → part1: joint value known in 40 of 100 frames (the part was not tracked in the rest): "
-                     "its range and the URDF limits cover only the tracked motion"]
+    assert lines == ["world → part1: joint value known in 40 of 100 frames (the part or its parent was not tracked "
+                     "in the rest): its range and the URDF limits cover only the tracked motion"]

@@ -8,6 +8,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import json
 
+import pytest
+
 from kinograph.io.demo import Demo
 from kinograph.sim.dataset import PRESETS, build_dataset, jobs_for
 from kinograph.sim.objects import N_PARTS
@@ -42,3 +44,21 @@ def test_mini_dataset_parallel_equals_serial(tmp_path):
         assert demo.groundtruth.n_parts == N_PARTS[d["object"]] == d["n_parts"]
         for sub in ("rgb/000002.png", "depth/000001.png", "groundtruth.json"):
             assert (tmp_path / "a" / d["name"] / sub).read_bytes() == (tmp_path / "b" / d["name"] / sub).read_bytes()
+
+
+def test_a_failing_pool_block_does_not_finish_the_queue():
+    """Leaving a process_pool block by an exception (an error, Ctrl-C, SIGTERM) cancels the queued
+    jobs and stops the running ones: without it, the queue of 30-s jobs would run to its end."""
+    import time
+
+    from kinograph.io.pool import process_pool
+
+    t0 = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt):
+        with process_pool(1) as ex:
+            futs = [ex.submit(time.sleep, 30) for _ in range(4)]
+            while not futs[0].running() and time.perf_counter() - t0 < 20:  # the worker has started
+                time.sleep(0.1)
+            t1 = time.perf_counter()
+            raise KeyboardInterrupt
+    assert time.perf_counter() - t1 < 15  # one job alone takes 30 s

@@ -53,6 +53,7 @@ class Terminated(BaseException):
 
 
 def _terminate(signum, frame):
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second SIGTERM must not interrupt the cleanup
     raise Terminated()
 
 
@@ -63,14 +64,14 @@ def main(argv: list[str] | None = None) -> None:
 
     cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)  # unreadable files: our message only
     try:
-        previous = signal.signal(signal.SIGTERM, _terminate)
+        previous, installed = signal.signal(signal.SIGTERM, _terminate), True
     except ValueError:  # not the main thread (an embedding application): leave its handler alone
-        previous = None
+        previous, installed = None, False
     try:
         _run(argv)
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        if installed:  # (None: a handler installed from C, restored as the default)
+            signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
 
 
 def _run(argv: list[str] | None) -> None:

@@ -15,19 +15,9 @@ NO_VERB_NOTE = "no motion verb found: the vision result is used unchanged"
 
 
 def _read_captions(path: Path) -> list[tuple[int, str]]:
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise InputError(f"{path}: is a directory, expected a text file") from None
-    except OSError as e:
-        raise InputError(f"{path}: cannot read ({e.strerror})") from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as e:
-        line = raw[: e.start].count(b"\n") + 1
-        raise InputError(f"{path}:{line}: not UTF-8 text") from None
+    from kinograph.io.demo import read_text_file
+
+    text = read_text_file(path)
     out = [(i, ln.strip()) for i, ln in enumerate(text.splitlines(), 1) if ln.strip()]
     if not out:
         raise InputError(f"{path}: no captions (the file is empty)")

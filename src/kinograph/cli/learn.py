@@ -86,8 +86,9 @@ def coverage_lines(graph, min_fraction: float = 0.75) -> list[str]:
             continue
         known = int(np.isfinite(np.asarray(j.q, float)).sum())
         if known < min_fraction * len(j.q):
-            lines.append(f"{j.parent} → {j.child}: joint value known in {known} of {len(j.q)} frames (the part was "
-                         f"not tracked in the rest): its range and the URDF limits cover only the tracked motion")
+            lines.append(f"{j.parent} → {j.child}: joint value known in {known} of {len(j.q)} frames (the part or its "
+                         f"parent was not tracked in the rest): its range and the URDF limits cover only the tracked "
+                         f"motion")
     return lines
 
 
@@ -111,7 +112,8 @@ def _article(object: str) -> str:
 def replay_line(replay: dict) -> str:
     """The URDF replay error in one line: over the moving parts, and per part when several."""
     if not replay["parts"]:
-        return "URDF replay error: no moving part seen in two frames with its joint values known"
+        return ("URDF replay error: not measured (no moving part with orientations seen in two frames with its "
+                "joint values known; position-only parts are not replayed)")
     line = (f"URDF replay error (model vs perceived poses): median {1000 * replay['position_median_m']:.1f} mm, "
             f"max {1000 * replay['position_max_m']:.1f} mm")
     if len(replay["parts"]) > 1:
@@ -164,7 +166,9 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
             "seconds": elapsed,
         }
         # URDF links named after the caption's nouns where it named a part ('seat', 'backrest')
-        labels = {part: noun for noun, part in result.fusion.assignment.items()} if captioned else {}
+        # (a group of verbs without a noun, '<swivel#2>', names nothing)
+        labels = {part: noun for noun, part in result.fusion.assignment.items()
+                  if captioned and not noun.startswith("<")}
         extra["urdf_links"] = link_names(graph, labels)
         write_urdf(tmp / "model.urdf", graph, name=demo_path.resolve().name, labels=labels)
         replay = replay_summary(tmp / "model.urdf", graph, result.perception.tracks(), labels)
@@ -267,7 +271,11 @@ def demo(
         raise InputError(f"--object: unknown object {object!r}; built-ins: {', '.join(builtin_names())}")
     check_render_settings(width, height, frames)
     check_output_dir(out, replaced=False)
-    ours = (out / DEMO_MARKER).is_file()
+    # ours: the marker, or (a demo written before the marker existed) nothing but demo/ with its
+    # groundtruth.json and learned/
+    ours = (out / DEMO_MARKER).is_file() or (
+        out.is_dir() and (out / "demo" / "groundtruth.json").is_file()
+        and {p.name for p in out.iterdir()} <= {"demo", "learned"})
     if out.exists() and any(out.iterdir()) and not (ours or force):
         raise InputError(f"{out}: directory is not empty and was not written by `kinograph demo` "
                          f"(use --force to replace its demo/ and learned/, or another --out)")

@@ -336,10 +336,11 @@ def evaluate_all(paths: list[Path], config: BenchConfig = BenchConfig(), workers
             if progress:
                 progress(r)
     else:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from concurrent.futures import as_completed
 
-        with ProcessPoolExecutor(max_workers=min(workers, len(paths)), mp_context=mp.get_context("spawn")) as ex:
+        from kinograph.io.pool import process_pool
+
+        with process_pool(min(workers, len(paths))) as ex:
             futs = {ex.submit(_evaluate_worker, str(p), config): p for p in paths}
             for fu in as_completed(futs):
                 r = fu.result()

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from kinograph.export.urdf import link_names
+from kinograph.errors import KinographError
 from kinograph.kinematics import se3
 from kinograph.types import KinematicGraph, PoseTrack
 
@@ -16,7 +17,10 @@ def replay_error(urdf_path: str | Path, graph: KinematicGraph, tracks: dict[str,
                  labels: dict[str, str] | None = None):
     """Median / max position error (m) and median orientation error (rad) over the moving parts'
     frames (see :func:`replay_errors`; NaN when no part could be compared)."""
-    errs = replay_errors(urdf_path, graph, tracks, labels)
+    return _overall(replay_errors(urdf_path, graph, tracks, labels))
+
+
+def _overall(errs: dict[str, tuple[np.ndarray, np.ndarray]]) -> tuple[float, float, float]:
     if not errs:
         return float("nan"), float("nan"), float("nan")
     pos = np.concatenate([p for p, _ in errs.values()])
@@ -27,11 +31,12 @@ def replay_error(urdf_path: str | Path, graph: KinematicGraph, tracks: dict[str,
 def replay_summary(urdf_path: str | Path, graph: KinematicGraph, tracks: dict[str, PoseTrack],
                    labels: dict[str, str] | None = None) -> dict:
     """JSON-ready replay errors: the overall median / max (m) and median rotation (rad), and the
-    same per part with the number of frames compared."""
+    same per part with the number of frames compared; None when no part could be compared (every
+    moving part position-only, or seen in one frame)."""
     errs = replay_errors(urdf_path, graph, tracks, labels)
     parts = {p: {"position_median_m": float(np.median(e)), "position_max_m": float(np.max(e)),
                  "rotation_median_rad": float(np.median(r)), "frames": int(len(e))} for p, (e, r) in errs.items()}
-    med, mx, rot = replay_error(urdf_path, graph, tracks, labels) if errs else (float("nan"),) * 3
+    med, mx, rot = _overall(errs) if errs else (None, None, None)
     return {"position_median_m": med, "position_max_m": mx, "rotation_median_rad": rot, "parts": parts}
 
 
@@ -56,10 +61,9 @@ def replay_errors(urdf_path: str | Path, graph: KinematicGraph, tracks: dict[str
     joints = []
     for j in graph.joints:
         if j.type != "rigid":
-            jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, links[j.parent] + "__" + links[j.child])
-            joints.append((j, model.jnt_qposadr[jid]))
+            joints.append((j, model.jnt_qposadr[_id(model, mujoco.mjtObj.mjOBJ_JOINT, links[j.parent] + "__" + links[j.child])]))
     tracks = {p: t for p, t in tracks.items() if p in links}  # parts of the graph only
-    bodies = {p: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, links[p]) for p in tracks}
+    bodies = {p: _id(model, mujoco.mjtObj.mjOBJ_BODY, links[p]) for p in tracks}
     # a part's pose depends only on the joints between it and the root: it is known in the frames
     # where those are (parts seen at different times each keep their own frames)
     parent = {j.child: j for j in graph.joints}
@@ -101,3 +105,15 @@ def replay_errors(urdf_path: str | Path, graph: KinematicGraph, tracks: dict[str
                              np.broadcast_to(tr.orientations[f0], (len(ok), 4)))
         out[part] = (np.linalg.norm(pp - tr.positions[ok], axis=1), np.asarray(se3.quat_angle(pq, tr.orientations[ok])))
     return out
+
+
+def _id(model, kind, name: str) -> int:
+    """MuJoCo id of a named body / joint; a name the URDF lacks is an error (mj_name2id's -1 would
+    silently index the last one)."""
+    import mujoco
+
+    i = mujoco.mj_name2id(model, kind, name)
+    if i < 0:
+        raise KinographError(f"the URDF has no {'joint' if kind == mujoco.mjtObj.mjOBJ_JOINT else 'link'} {name!r} "
+                             f"(written with other link names?)")
+    return int(i)

@@ -6,7 +6,7 @@ import json
 import os
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -79,9 +79,9 @@ def build_dataset(preset: str, out: str | os.PathLike, seed: int = 0, workers: i
                 if progress:
                     progress(r)
         else:
-            import multiprocessing as mp
+            from kinograph.io.pool import process_pool
 
-            with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
+            with process_pool(workers) as ex:
                 futs = [ex.submit(_run, j, str(tmp)) for j in jobs]
                 for fu in as_completed(futs):
                     r = fu.result()

@@ -206,7 +206,6 @@ def run_sway_bench(objects: list[str], seeds: list[int], sways: list[float], wor
     """``kinograph bench sway``: the vision stage under a moving camera (the simulator's
     ``camera_motion`` knob), with and without the rule that drops static points sliding along an
     image edge. A joint counts as right when its type matches and its axis is within 5°."""
-    from concurrent.futures import ProcessPoolExecutor
 
     from rich.console import Console
     from rich.table import Table
@@ -219,7 +218,9 @@ def run_sway_bench(objects: list[str], seeds: list[int], sways: list[float], wor
     t0 = time.perf_counter()
     try:
         if workers > 1:
-            with ProcessPoolExecutor(workers) as ex:
+            from kinograph.io.pool import process_pool
+
+            with process_pool(workers, start=None) as ex:
                 rows = list(ex.map(_sway_one, jobs))
         else:
             rows = [_sway_one(j) for j in jobs]
