@@ -127,10 +127,11 @@ def test_camera_principal_point_outside_the_image(tmp_path, key, value):
         Demo.open(tmp_path)
 
 
-def test_count_mismatch(tmp_path):
+@pytest.mark.parametrize("sub", ["depth", "mask"])
+def test_count_mismatch(tmp_path, sub):
     _write(tmp_path)
-    (tmp_path / "depth" / "000002.png").unlink()
-    with pytest.raises(InputError, match=r"depth/000002.png: missing \(3 rgb frames but 2 depth frames\)$"):
+    (tmp_path / sub / "000002.png").unlink()
+    with pytest.raises(InputError, match=rf"{sub}/000002.png: missing \(3 rgb frames but 2 {sub} frames\)$"):
         Demo.open(tmp_path)
 
 
@@ -315,8 +316,6 @@ def test_depth_frame_without_colour_image(tmp_path):
 def test_mask_problems_are_named(tmp_path):
     _write(tmp_path)
     (tmp_path / "mask" / "000002.png").unlink()
-    with pytest.raises(InputError, match=r"mask/000002.png: missing \(3 rgb frames but 2 mask frames\)$"):
-        Demo.open(tmp_path)
     for f in (tmp_path / "mask").iterdir():
         f.rename(f.with_suffix(".bmp"))
     with pytest.raises(InputError, match=r"mask: mask must be 8-bit PNG \(found 2 .bmp files\)$"):
