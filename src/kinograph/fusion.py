@@ -356,8 +356,12 @@ def caption_report(result: FusionResult) -> list[str]:
             lines.append(f"{said} not placed: the caption names more parts than vision found")
             continue
         used = [d for (a, b), d in result.edges.items() if d.group == g.key and frozenset((a, b)) in tree]
-        if not used:
-            lines.append(f"{said} → {part}: its joints took the neighbouring part's caption")
+        if not used:  # one caption scores each joint: this part's joints were scored with another's
+            taken = [(d.parent if d.child == part else d.child, d.group) for (a, b), d in result.edges.items()
+                     if part in (a, b) and frozenset((a, b)) in tree]
+            via = "; ".join(f"its joint to {o} was scored with " + (f"'{k}'" if k else "vision alone")
+                            for o, k in taken) or "it has no joint in the graph"
+            lines.append(f"{said} → {part}: {via} (one caption per joint)")
         for d in used:
             other = d.parent if d.child == part else d.child
             where = f"{said} → {part} (joint to {other})"
