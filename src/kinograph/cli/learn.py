@@ -26,10 +26,12 @@ def _vec(v) -> str:
 
 
 def _range(j) -> str:
+    from kinograph.export.urdf import fixed_point
+
     if j.type == "revolute":
-        return f"{np.degrees(j.range[0]):.0f}°…{np.degrees(j.range[1]):.0f}°"
+        return f"{fixed_point(np.degrees(j.range[0]), 0)}°…{fixed_point(np.degrees(j.range[1]), 0)}°"
     if j.type == "prismatic":
-        return f"{100 * j.range[0]:.1f}…{100 * j.range[1]:.1f} cm"
+        return f"{fixed_point(100 * j.range[0], 1)}…{fixed_point(100 * j.range[1], 1)} cm"
     return "—"
 
 
