@@ -159,6 +159,26 @@ def test_demo_missing_groundtruth_is_one_line(dataset, tmp_path, capsys):
     assert "door_00" in err
 
 
+@pytest.mark.parametrize("index, says", [
+    ('{"demos": []}', "lists no demonstrations"),
+    ('[1, 2]', 'expected an object with a "demos" list'),
+    ('{"demos": [{"name": 5}]}', 'demos[0]: "name" must be the name of a sub-directory, got 5'),
+    ('{"demos": [{"seed": 1}]}', '"name" must be the name of a sub-directory, got None'),
+    ('{"demos": [{"name": "../elsewhere"}]}', "got '../elsewhere'"),
+    ('{"demos": [{"name": "d"}, {"name": "d"}]}', "demos[1]: 'd' is listed twice"),
+    ('{"demos": [', "invalid JSON"),
+])
+def test_a_bad_dataset_index_is_one_line(tmp_path, index, says):
+    from kinograph.errors import InputError
+
+    (tmp_path / "d").mkdir()
+    (tmp_path / "index.json").write_text(index)
+    with pytest.raises(InputError) as e:
+        find_demos(tmp_path)
+    assert str(e.value).startswith(f"{tmp_path / 'index.json'}: ") and says in str(e.value), str(e.value)
+    assert "\n" not in str(e.value)
+
+
 def test_bad_preset_and_groundings(tmp_path, capsys):
     err = _fails(["bench", "--preset", "nope", "--out", str(tmp_path / "o")], capsys)
     assert "preset" in err

@@ -59,6 +59,8 @@ def test_a_failing_pool_block_does_not_finish_the_queue():
             futs = [ex.submit(time.sleep, 30) for _ in range(4)]
             while not futs[0].running() and time.perf_counter() - t0 < 20:  # the worker has started
                 time.sleep(0.1)
+            procs = list(ex._processes.values())
             t1 = time.perf_counter()
             raise KeyboardInterrupt
     assert time.perf_counter() - t1 < 15  # one job alone takes 30 s
+    assert procs and not any(p.is_alive() for p in procs)  # stopped before the caller cleans up

@@ -80,6 +80,8 @@ def _run(argv: list[str] | None) -> None:
     try:
         app(args=argv, standalone_mode=True)
     except SystemExit as e:  # click ends every run with sys.exit; success returns normally
+        if e.code == 128 + signal.SIGINT:  # Ctrl-C (typer's exit status for it)
+            print("kinograph: interrupted; outputs in progress were removed, earlier ones kept", file=sys.stderr)
         if e.code not in (0, None):
             raise
     except Terminated:

@@ -179,6 +179,8 @@ def bench_seeds(
         raise InputError(f"--seeds: expected comma-separated integers, got {seeds!r}") from None
     if not seed_list:
         raise InputError("--seeds: give at least one seed")
+    if len(set(seed_list)) < len(seed_list):
+        raise InputError(f"--seeds: a seed is given twice ({seeds}); each would be counted twice in the summary")
     for s in seed_list:
         check_seed(s, "--seeds")
     jobs_for(preset, 0)  # the preset name

@@ -135,6 +135,8 @@ def bench_render(
     from kinograph.sim.bench import bench_preset, bench_render as _bench
 
     names = builtin_names() if objects == "all" else [o.strip() for o in objects.split(",") if o.strip()]
+    if not names:
+        raise InputError(f"--objects: no object named in {objects!r} (built-ins: {', '.join(builtin_names())}, or 'all')")
     rows = _bench(names, width, height, frames)
     t = Table(title=f"kinograph bench render — {width}x{height}, {frames} frames per object (target: frame ≤ 40 ms)")
     for c in ("object", "frames", "render ms (median)", "frame ms (median)", "frame CPU ms (median)", "setup s"):

@@ -148,11 +148,26 @@ def find_demos(data: str | os.PathLike) -> list[Path]:
         raise InputError(f"{root}: no such dataset directory")
     idx = root / "index.json"
     if idx.is_file():
+        from kinograph.io.demo import read_text_file
+
         try:
-            index = json.loads(idx.read_text(encoding="utf-8"))
-            names = [d["name"] for d in index["demos"]]
-        except (OSError, ValueError, KeyError, TypeError) as e:
-            raise InputError(f"{idx}: not a dataset index ({e.__class__.__name__}: {e})") from None
+            index = json.loads(read_text_file(idx))
+        except ValueError as e:
+            raise InputError(f"{idx}: not a dataset index (invalid JSON: {e})") from None
+        demos = index.get("demos") if isinstance(index, dict) else None
+        if not isinstance(demos, list):
+            raise InputError(f"{idx}: not a dataset index (expected an object with a \"demos\" list)")
+        if not demos:
+            raise InputError(f"{idx}: lists no demonstrations")
+        names: list[str] = []
+        for k, d in enumerate(demos):
+            name = d.get("name") if isinstance(d, dict) else None
+            # a demo is a sub-directory of the dataset, listed once
+            if not isinstance(name, str) or not name or name != Path(name).name or name in (".", ".."):
+                raise InputError(f"{idx}: demos[{k}]: \"name\" must be the name of a sub-directory, got {name!r}")
+            if name in names:
+                raise InputError(f"{idx}: demos[{k}]: {name!r} is listed twice")
+            names.append(name)
         paths = [root / n for n in names]
         for p in paths:
             if not p.is_dir():
