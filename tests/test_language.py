@@ -296,3 +296,11 @@ def test_patients_are_the_parts_a_verb_acts_on():
         "A person pushes the bicycle frame forward. The front wheel spins. The base is rotated. The door opens.")}
     assert got == {("bicycle frame", "push"): True, ("front wheel", "spin"): False, ("base", "rotate"): True,
                    ("door", "open"): False}
+
+
+@pytest.mark.parametrize("caption", ["The Drawer Slides Out.", "THE DRAWER SLIDES OUT.", "the drawer slides out."])
+def test_all_caps_and_title_case_captions_parse_like_sentence_case(caption):
+    from kinograph.language.parsing import parse_caption, sentence_case
+
+    assert [(v.verb, v.noun) for v in parse_caption(caption)] == [("slide", "drawer")]
+    assert sentence_case("A person pushes the IKEA drawer.") == "A person pushes the IKEA drawer."  # ordinary case kept
