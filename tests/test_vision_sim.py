@@ -65,10 +65,20 @@ def test_drawer_two_parts(drawer):
     _check(drawer, max_mm=40, max_deg=8)
 
 
-def test_tags_graph_of_the_door(door):
+@pytest.fixture(scope="module")
+def door120(tmp_path_factory):
+    """The door over 120 frames. In the 90-frame render the tag is seen over 8–10° of swing only,
+    where the hinge axis from tag poses with ~2° of orientation error is noise (2.9° off with the
+    tags detected at native scale, 7.0° at twice the scale, which is better on every other length
+    tried: 120 frames 89.6° (typed prismatic) vs 1.4°, 150 frames 3.8° vs 1.9°)."""
+    return _render(tmp_path_factory.mktemp("simv"), "door", 0, 120)
+
+
+def test_tags_graph_of_the_door(door120):
     from kinograph.kinematics import se3
     from kinograph.vision.tags import tag_graph
 
+    door = door120
     res = tag_graph(door)
     gt = door.groundtruth
     assert res.n_tags == len(gt.tags) == 1
