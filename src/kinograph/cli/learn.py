@@ -223,9 +223,10 @@ def learn(
 # The demo's scene per built-in object: one demo of the paper preset (`kinograph dataset --preset
 # paper`, dataset seed 0) — the first that the paper bench learns fully right (README, Table I),
 # else the first whose learned graph is a correct sub-graph, else the first (the monitors: none is
-# right). On the office chair of seed 0 the backrest is tracked only while the seat is still, so
-# whether it hangs on the seat or on the floor is not observable (tests/test_learn.py,
-# docs/vision.md); office_chair_02 shows both joints.
+# right) — except the office chair, which keeps office_chair_02, the README's default demo (also
+# learned fully right). On the office chair of seed 0 the backrest is tracked only while the seat
+# is still, so whether it hangs on the seat or on the floor is not observable (tests/test_learn.py,
+# docs/vision.md).
 DEMO_SCENES = {"door": "door_00", "chair": "chair_00", "refrigerator": "refrigerator_00", "microwave": "microwave_00",
                "drawer": "drawer_00", "monitor": "monitor_00", "bicycle": "bicycle_00", "office_chair": "office_chair_02"}
 DEMO_MARKER = ".kinograph-demo"  # written into --out: a later `kinograph demo` may replace demo/ and learned/
