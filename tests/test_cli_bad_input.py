@@ -388,3 +388,10 @@ def test_learn_captions_file_errors(name, content, problem, tiny, tmp_path, cli)
     line = one_line(code, err, f"{f}{problem}")
     assert "cannot read" not in line and "Error" not in line
     assert not out.exists()
+
+
+@pytest.mark.parametrize("args, where", [(["--workers", "0"], "--workers"), (["--objects", ","], "--objects")])
+def test_bench_render_bad_options_before_any_table(args, where, cli):
+    code, out, err = cli(["bench", "render", "--frames", "2", *args])
+    one_line(code, err, where)
+    assert "render ms" not in out

@@ -134,6 +134,8 @@ def bench_render(
     from kinograph.sim import builtin_names
     from kinograph.sim.bench import bench_preset, bench_render as _bench
 
+    if workers < 1:  # before the per-object table, not after it
+        raise InputError(f"--workers: must be at least 1, got {workers}")
     names = builtin_names() if objects == "all" else [o.strip() for o in objects.split(",") if o.strip()]
     if not names:
         raise InputError(f"--objects: no object named in {objects!r} (built-ins: {', '.join(builtin_names())}, or 'all')")
