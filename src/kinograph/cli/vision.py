@@ -95,7 +95,7 @@ def perceive(
     con = make_console()
     con.print(f"[bold]{demo}[/]: {p.n_frames} frames, {p.trajectories.n_tracks} trajectories, "
               f"N_v = [bold]{p.n_parts}[/] part(s)")
-    t = Table("part", "trajectories", "frames seen", "max motion (m)", "max rotation (deg)", "rigid rms (mm)")
+    t = Table("part", "trajectories", "frames seen", "motion p95 (m)", "rotation p95 (deg)", "rigid rms (mm)")
     import math
 
     for part in p.parts:

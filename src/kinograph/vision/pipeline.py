@@ -45,8 +45,9 @@ class Part:
     track: PoseTrack in camera0 of the part's reference point (the centroid of its features at
     the first frame it is seen) — position (n, 3) m, orientation (n, 4) quaternion relative to
     that first frame, ``valid`` False where unseen; n_trajectories; frames_seen;
-    rms: median per-frame rigid-fit residual (m); motion: max displacement of the reference
-    point relative to the background (m); rotation: max rotation (rad); points: (k, 3) its
+    rms: median per-frame rigid-fit residual (m); motion: robust maximum (95th percentile over the
+    seen frames) of the reference point's displacement relative to the background (m); rotation:
+    the same of its rotation (rad); points: (k, 3) its
     features' positions (camera0) at the first frame it is seen.
     """
 
@@ -516,7 +517,8 @@ def _joint_trim(traj: Trajectories, members: np.ndarray, part: "Part", base: Clu
 
 
 def _extent(m: ClusterMotion) -> tuple[float, float]:
-    """Max displacement (m) of the cluster's reference point and max rotation (rad) over valid frames."""
+    """Robust maxima (95th percentiles over the valid frames) of the displacement (m) of the
+    cluster's reference point and of its rotation (rad)."""
     if not m.valid.any():
         return 0.0, 0.0
     p, q = m.centroid_track()
