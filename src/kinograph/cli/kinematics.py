@@ -84,7 +84,7 @@ def _fmt_vec(v) -> str:
     return "[" + ", ".join(f"{x:+.3f}" for x in v) + "]"
 
 
-def _fmt_range(kind: str, r) -> str:
+def fmt_range(kind: str, r) -> str:
     from kinograph.export.urdf import fixed_point
 
     if kind == "revolute":
@@ -175,7 +175,7 @@ def fit(
             f"[bold]{b.type}[/bold]",
             _fmt_vec(b.axis) if b.type != "rigid" else "—",
             _fmt_vec(b.origin),
-            _fmt_range(b.type, b.range),
+            fmt_range(b.type, b.range),
             *[f"{x:.1f}" for x in bics],
             f"{1000 * b.pos_error:.1f} mm",
         )
@@ -244,7 +244,7 @@ def structure(
             f"[bold]{j.type}[/bold]",
             _fmt_vec(j.axis) if j.type != "rigid" else "—",
             _fmt_vec(j.origin),
-            _fmt_range(j.type, j.range),
+            fmt_range(j.type, j.range),
             *[f"{j.bic.get(k, float('nan')):.1f}" for k in ("rigid", "prismatic", "revolute")],
         )
     console.print(table)

@@ -152,6 +152,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
     report = caption_report(result.fusion) if captioned else []
     if captioned and not report:
         report = ["no part named with a motion verb: vision alone decided every joint"]
+    coverage = coverage_lines(graph)
     with output_dir(out, force=force) as tmp:
         extra = {
             "demo": str(demo_path),
@@ -164,7 +165,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
             "mentions": [m.to_dict() for m in result.mentions],
             "caption_report": report,
             "position_only_parts": position_only_parts(result.perception),
-            "coverage_warnings": coverage_lines(graph),
+            "coverage_warnings": coverage,
             "seconds": elapsed,
         }
         # URDF links named after the caption's nouns where it named a part ('seat', 'backrest')
@@ -187,7 +188,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
                       _vec(j.origin), _range(j), j.evidence, held.get(j.params.get("axis_variant"), "—"))
         console.print(t)
         console.print("vertical (up, camera0): " + (_vec(result.up) if result.up is not None else "none (axes free)"))
-        for line in position_only_lines(result.perception) + coverage_lines(graph):
+        for line in position_only_lines(result.perception) + coverage:
             console.print(line, markup=False)
         if text:
             console.print(f"caption ({language}): {text}")

@@ -140,12 +140,12 @@ def tags(
     con = make_console()
     con.print(f"[bold]{demo}[/]: {d.n_frames} frames, N* = [bold]{res.n_tags}[/] tag(s) seen: "
               + ", ".join(f"tag{i} ({n} frames{', ' + res.tag_parts[i] if i in res.tag_parts else ''})" for i, n in res.detections.items()))
-    from kinograph.cli.kinematics import _fmt_range
+    from kinograph.cli.kinematics import fmt_range
 
     t = Table("parent", "child", "type", "axis", "range")
     for j in res.graph.joints:  # ranges as `kinograph fit` prints them (degrees / metres)
         t.add_row(j.parent, j.child, j.type, "[" + ", ".join(f"{x:+.3f}" for x in j.axis) + "]" if j.type != "rigid" else "—",
-                  _fmt_range(j.type, j.range))
+                  fmt_range(j.type, j.range))
     con.print(t)
 
 
