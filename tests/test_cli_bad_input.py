@@ -395,3 +395,23 @@ def test_bench_render_bad_options_before_any_table(args, where, cli):
     code, out, err = cli(["bench", "render", "--frames", "2", *args])
     one_line(code, err, where)
     assert "render ms" not in out
+
+
+# ---- 12. click's own usage errors: one line too ----------------------------------------------
+@pytest.mark.parametrize("args, needles", [
+    (["learn"], ["learn: Missing argument", "(see kinograph learn --help)"]),
+    (["learn", "x", "--bogus"], ["learn: No such option: --bogus"]),
+    (["fitt"], ["No such command 'fitt'", "Did you mean 'fit'", "(see kinograph --help)"]),
+    (["simulate", "door", "--width", "abc"], ["simulate: Invalid value for '--width'", "integer"]),
+    (["bench", "render", "--bogus"], ["bench render: No such option", "(see kinograph bench render --help)"]),
+])
+def test_a_usage_error_is_one_line(args, needles, cli):
+    code, out, err = cli(args)
+    one_line(code, err, *needles)
+    assert out == ""
+
+
+def test_help_and_no_arguments_still_print_the_help(cli):
+    for args in (["--help"], ["learn", "--help"], []):
+        code, out, err = cli(args)
+        assert code in (0, None) and "Usage" in out + err and "Traceback" not in err, (args, err)

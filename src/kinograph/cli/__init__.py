@@ -58,8 +58,9 @@ def _terminate(signum, frame):
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Entry point. Usage errors are click's (message + exit 2, help for no arguments); our own
-    :class:`KinographError` becomes one line on stderr and exit 2."""
+    """Entry point. A usage error (unknown option, value out of range) and our own
+    :class:`KinographError` each become one line on stderr and exit 2; no arguments print the
+    help."""
     import cv2
 
     cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)  # unreadable files: our message only
@@ -78,12 +79,13 @@ def _run(argv: list[str] | None) -> None:
     from kinograph.errors import KinographError
 
     try:
-        app(args=argv, standalone_mode=True)
-    except SystemExit as e:  # click ends every run with sys.exit; success returns normally
-        if e.code == 128 + signal.SIGINT:  # Ctrl-C (typer's exit status for it)
-            print("kinograph: interrupted; outputs in progress were removed, earlier ones kept", file=sys.stderr)
-        if e.code not in (0, None):
-            raise
+        # not standalone: click's usage errors come here (one line below, not a 5-line panel), and
+        # an Exit (--help, Ctrl-C) comes back as its exit status
+        status = app(args=argv, prog_name="kinograph", standalone_mode=False)
+        if isinstance(status, int) and not isinstance(status, bool) and status != 0:
+            if status == 128 + signal.SIGINT:  # Ctrl-C (typer's exit status for it)
+                print("kinograph: interrupted; outputs in progress were removed, earlier ones kept", file=sys.stderr)
+            sys.exit(status)
     except Terminated:
         print("kinograph: terminated (SIGTERM); outputs in progress were removed, earlier ones kept", file=sys.stderr)
         sys.exit(128 + signal.SIGTERM)
@@ -94,3 +96,32 @@ def _run(argv: list[str] | None) -> None:
         where = f"{err.filename}: " if err.filename else ""
         print(f"kinograph: {where}{err.strerror or err}", file=sys.stderr)
         sys.exit(2)
+    except Exception as err:
+        if not _is_click_error(err):
+            raise
+        sys.exit(_usage_error(err))
+
+
+def _is_click_error(err: BaseException) -> bool:
+    """A click exception, by class name: typer >= 0.2x vendors its own click (``typer._click``)
+    while older typers use click itself, so no one class can be imported for both (typer's own
+    error display checks ``NoArgsIsHelpError`` by name for the same reason)."""
+    return any(c.__name__ == "ClickException" for c in type(err).__mro__)
+
+
+def _usage_error(err) -> int:
+    """Print a click error as one line (``kinograph: bench render: Invalid value for '--width':
+    ... (see kinograph bench render --help)``) and return its exit status (2 for usage errors).
+    ``kinograph bench`` with no arguments prints the command's help instead, as click does."""
+    ctx = getattr(err, "ctx", None)
+    if type(err).__name__ == "NoArgsIsHelpError":
+        # typer's rich help printed itself when the error was made; plain click's is the message
+        text = err.format_message()
+        if text.strip():
+            print(text)
+        return 0
+    path = ctx.command_path.split()[1:] if ctx is not None else []   # without the program's name
+    message = " ".join(str(err.format_message()).split())
+    hint = f" (see kinograph {' '.join(path + ['--help'])})" if ctx is not None else ""
+    print(f"kinograph: {' '.join(path) + ': ' if path else ''}{message}{hint}", file=sys.stderr)
+    return int(getattr(err, "exit_code", 2) or 2)
