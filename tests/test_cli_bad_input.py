@@ -269,7 +269,6 @@ def test_bench_fit_bad_sizes_and_repeats(args, needle, tmp_path, cli):
 
 
 @pytest.mark.parametrize("args,flag", [
-    (["--data", "nonexist", "--out", "{tmp}/bo1"], "--data"),
     (["--groundings", "bogus"], "--groundings"),
     (["--readme", "x.md"], "--readme"),
 ])
@@ -277,6 +276,20 @@ def test_bench_options_need_a_preset(args, flag, tmp_path, cli):
     code, _, err = cli(["bench", *[a.format(tmp=tmp_path) for a in args]])
     line = one_line(code, err, f"bench: {flag} needs --preset")
     assert "fit" in line and "vision" in line
+    assert not (tmp_path / "bo1").exists()
+
+
+def test_bench_data_reads_its_preset_from_the_index(tmp_path, cli):
+    code, _, err = cli(["bench", "--data", str(tmp_path / "nonexist"), "--out", str(tmp_path / "bo1")])
+    one_line(code, err, "--data", "nonexist: no such dataset directory")
+    (tmp_path / "ds").mkdir()
+    (tmp_path / "ds" / "index.json").write_text('{"demos": [{"name": "a"}]}')
+    code, _, err = cli(["bench", "--data", str(tmp_path / "ds"), "--out", str(tmp_path / "bo1")])
+    one_line(code, err, "index.json names no preset", "--preset paper|mini")
+    # a named preset is taken: the run goes on to the dataset's own checks (here: a missing demo)
+    (tmp_path / "ds" / "index.json").write_text('{"preset": "mini", "demos": [{"name": "a"}]}')
+    code, _, err = cli(["bench", "--data", str(tmp_path / "ds"), "--out", str(tmp_path / "bo1"), "--no-tags"])
+    one_line(code, err, "listed in index.json but missing")
     assert not (tmp_path / "bo1").exists()
 
 

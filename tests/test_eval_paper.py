@@ -218,6 +218,10 @@ def test_seed_table_rows_summary_and_markdown(cli_run):
     lines = [ln for ln in md.splitlines() if ln.startswith("| ")]
     assert len(lines) == 1 + 2 + 2  # header, two seeds, mean, the paper's row
     assert lines[3].startswith("| **mean (range)**") and "28/28" in lines[4]
+    assert "rendered with 2 dataset seeds" in md and "(1 worker)" in md
+    md = render_seeds_markdown({"meta": {"command": "kinograph bench seeds", "preset": "mini", "workers": 2, "width": 320,
+                                         "height": 240, "frames": 40, "seconds": 1.0}, "seeds": [a], "summary": summ})
+    assert "rendered at 320x240, 40 frames a demo with 1 dataset seed (" in md and "(2 workers)" in md
 
 
 def test_bench_seeds_bad_input_is_one_line(tmp_path, capsys):
@@ -225,3 +229,5 @@ def test_bench_seeds_bad_input_is_one_line(tmp_path, capsys):
     assert "--seeds" in err
     err = _fails(["bench", "seeds", "--preset", "nope", "--seeds", "0", "--out", str(tmp_path / "o")], capsys)
     assert "preset" in err
+    err = _fails(["bench", "seeds", "--seeds", "0", "--width", "100", "--height", "5000", "--out", str(tmp_path / "o")], capsys)
+    assert "--height" in err and "too large" in err and not (tmp_path / "o").exists()

@@ -37,6 +37,15 @@ def console(stderr: bool = False):
     return c
 
 
+def progress_bar(*extra, enabled: bool = True, label: str = "{task.description}"):
+    """Every command's progress bar: on stderr (stdout keeps only results), transient, with the
+    description, a bar, done/total and the elapsed time, then ``extra`` columns."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    return Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), *extra,
+                    console=console(stderr=True), transient=True, disable=not enabled)
+
+
 # Command modules register themselves on `app` / `bench_app` when imported.
 from kinograph.cli import kinematics as _kinematics  # noqa: E402,F401
 from kinograph.cli import sim as _sim  # noqa: E402,F401

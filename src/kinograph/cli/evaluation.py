@@ -8,14 +8,14 @@ from typing import Optional
 
 import typer
 
-from kinograph.cli import app, bench_app, console  # noqa: F401
+from kinograph.cli import app, bench_app, console, progress_bar  # noqa: F401
 
 
 @bench_app.callback(invoke_without_command=True)
 def bench(
     ctx: typer.Context,
     preset: Optional[str] = typer.Option(None, "--preset", help="Reproduce the paper's Tables I and II on this dataset preset ('paper': 28 demos x 5 captions; 'mini': one demo per object)."),
-    data: Optional[Path] = typer.Option(None, "--data", help="An already rendered dataset directory (kinograph dataset --out DIR). Default: render the preset into the cache (~/.cache/kinograph/bench/), reused on later runs."),
+    data: Optional[Path] = typer.Option(None, "--data", help="An already rendered dataset directory (kinograph dataset --out DIR; its preset is read from its index.json). Default: render the preset into the cache (~/.cache/kinograph/bench/), reused on later runs."),
     out: Path = typer.Option(Path("bench-out"), "--out", help="Directory for bench.md, bench.json and bench.png (created; files replaced)."),
     json_out: Optional[Path] = typer.Option(None, "--json", help="Also write the full JSON result here."),
     workers: int = typer.Option(1, "--workers", min=1, help="Processes over demos (rendering and evaluation)."),
@@ -37,6 +37,14 @@ def bench(
     from kinograph.cli.checks import check_output_dir, check_output_file, check_readme, check_seed
     from kinograph.errors import InputError
 
+    if preset is None and data is not None:
+        from kinograph.eval.paper import dataset_preset
+
+        if not data.is_dir():
+            raise InputError(f"--data {data}: no such dataset directory")
+        preset = dataset_preset(data)  # a dataset rendered by `kinograph dataset` names its preset
+        if preset is None:
+            raise InputError(f"--data {data}: its index.json names no preset: give --preset paper|mini")
     if preset is None:
         given = [g for g in _given_options(ctx) if g != "--progress"]  # display only: help as before
         if given:
@@ -64,7 +72,7 @@ def bench(
     t0 = time.perf_counter()
 
     def bar(label: str):
-        return _progress(err, progress, TextColumn("{task.fields[info]}"))
+        return progress_bar(TextColumn("{task.fields[info]}"), enabled=progress)
 
     render_s = 0.0
     if data is None:
@@ -125,14 +133,6 @@ def bench_app_commands() -> list[str]:
     return [c.name or c.callback.__name__ for c in bench_app.registered_commands]
 
 
-def _progress(err, enabled: bool, *extra):
-    """The bench's transient progress bars on stderr (description, bar, n/N, elapsed, extra columns)."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), *extra,
-                    console=err, transient=True, disable=not enabled)
-
-
 def _command(preset, data, workers, frames, width, height, noun_evidence, seed: int = 0) -> str:
     parts = ["kinograph bench", f"--preset {preset}"]
     if data is not None:
@@ -156,6 +156,9 @@ def bench_seeds(
     preset: str = typer.Option("paper", "--preset", help="Dataset preset ('paper' or 'mini')."),
     seeds: str = typer.Option("0,1,2", "--seeds", help="Comma-separated dataset seeds; each is rendered into the cache (reused later)."),
     workers: int = typer.Option(1, "--workers", min=1, help="Processes over demos (rendering and evaluation)."),
+    frames: Optional[int] = typer.Option(None, "--frames", min=10, help="Render every demo with exactly N frames (default: each motion's natural length)."),
+    width: int = typer.Option(640, "--width", min=64, help="Rendered image width in pixels."),
+    height: int = typer.Option(480, "--height", min=48, help="Rendered image height in pixels."),
     tags: bool = typer.Option(False, "--tags/--no-tags", help="Also build the AprilTag graph G* (not used in this table; off saves ~40 % of the time)."),
     out: Path = typer.Option(Path("bench-out"), "--out", help="Directory for seeds.md and seeds.json (created; files replaced)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars on stderr."),
@@ -168,10 +171,10 @@ def bench_seeds(
     from kinograph.errors import InputError
     from kinograph.eval.paper import (BenchConfig, Grounding, _json_default, ensure_dataset, find_demos,
                                       render_seeds_markdown, run_paper_bench, seed_row, seed_summary)
-    from kinograph.io.atomic import write_text
-    from kinograph.sim.dataset import jobs_for
-
     from kinograph.cli.checks import check_output_dir, check_readme, check_seed
+    from kinograph.io.atomic import write_text
+    from kinograph.sim.core import check_render_settings
+    from kinograph.sim.dataset import jobs_for
 
     try:
         seed_list = [int(x) for x in seeds.split(",") if x.strip()]
@@ -184,6 +187,7 @@ def bench_seeds(
     for s in seed_list:
         check_seed(s, "--seeds")
     jobs_for(preset, 0)  # the preset name
+    check_render_settings(width, height, frames)
     check_output_dir(out, replaced=False)
     check_readme(readme, "bench-seeds")
     con = console()
@@ -193,9 +197,10 @@ def bench_seeds(
     rows = []
     for seed in seed_list:
         n = len(jobs_for(preset, seed))
-        with _progress(err, progress) as p:
+        with progress_bar(enabled=progress) as p:
             task = p.add_task(f"seed {seed}: rendering", total=n)
-            root, _, _ = ensure_dataset(preset, None, seed, None, 640, 480, workers, lambda r: p.update(task, advance=1))
+            root, _, _ = ensure_dataset(preset, None, seed, frames, width, height, workers,
+                                        lambda r: p.update(task, advance=1))
             paths = find_demos(root)
             ev = p.add_task(f"seed {seed}: evaluating", total=len(paths))
             result = run_paper_bench(paths, cfg, workers, lambda r: p.update(ev, advance=1), None, {"seed": seed})
@@ -203,8 +208,11 @@ def bench_seeds(
         r = rows[-1]
         err.print(f"seed {seed}: ours S_h {r['ours_s_h'][0]}/{r['ours_s_h'][1]}, S_s {r['ours_s_s'][0]}/{r['ours_s_s'][1]}")
     cmd = f"kinograph bench seeds --preset {preset} --seeds {','.join(map(str, seed_list))}" + (
-        f" --workers {workers}" if workers != 1 else "") + (" --tags" if tags else "")
-    doc = {"meta": {"command": cmd, "preset": preset, "workers": workers, "seconds": time.perf_counter() - t0},
+        f" --workers {workers}" if workers != 1 else "") + (" --tags" if tags else "") + (
+        f" --width {width} --height {height}" if (width, height) != (640, 480) else "") + (
+        f" --frames {frames}" if frames is not None else "")
+    doc = {"meta": {"command": cmd, "preset": preset, "workers": workers, "width": width, "height": height,
+                    "frames": frames, "seconds": time.perf_counter() - t0},
            "seeds": rows, "summary": seed_summary(rows)}
     md = render_seeds_markdown(doc)
     write_text(out / "seeds.md", md)

@@ -8,17 +8,11 @@ from typing import Optional
 
 import numpy as np
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from kinograph.cli import app, console as make_console
+from kinograph.cli import app, console as make_console, progress_bar
 
 LANGUAGE_HELP = "How the caption's verbs become joint types: none (vision only), dictionary, hard or soft."
-
-
-def _progress(console):
-    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                    console=console, transient=True)
 
 
 def _vec(v) -> str:
@@ -143,7 +137,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
     demo = Demo.open(demo_path)
     text = _pick_caption(demo, caption, captions_file)
     t0 = time.perf_counter()
-    with _progress(console) as prog:
+    with progress_bar() as prog:
         task = prog.add_task("vision: tracking features", total=demo.n_frames)
         result = learn(demo, text, opts, progress=lambda done, total: prog.update(task, completed=done, total=total))
     elapsed = time.perf_counter() - t0

@@ -93,8 +93,7 @@ def dataset(
     force: bool = typer.Option(False, "--force", help="Replace a non-empty --out directory."),
 ) -> None:
     """Render a benchmark set of demonstrations (the paper's 28 videos with --preset paper)."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
+    from kinograph.cli import progress_bar
     from kinograph.cli.checks import check_output_dir, check_seed
     from kinograph.sim.core import check_render_settings
     from kinograph.sim.dataset import build_dataset, jobs_for
@@ -106,7 +105,7 @@ def dataset(
         raise InputError(f"--workers: must be at least 1, got {workers}")
     check_render_settings(width, height, frames)
     check_output_dir(out, force)
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()) as bar:
+    with progress_bar() as bar:
         task = bar.add_task("rendering", total=n)
 
         def tick(row: dict) -> None:

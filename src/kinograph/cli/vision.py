@@ -8,20 +8,18 @@ from typing import Optional
 
 import typer
 
-from kinograph.cli import app, bench_app, console as make_console
+from kinograph.cli import app, bench_app, console as make_console, progress_bar
 
 
 def _progress(label: str, enabled: bool = True):
     """A rich progress bar on stderr; returns (context manager, callback(done, total))."""
     import contextlib
 
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+    from rich.progress import TextColumn, TimeRemainingColumn
 
     if not enabled:
         return contextlib.nullcontext(), None
-    prog = Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[rate]}"),
-                    TimeRemainingColumn(), console=Console(stderr=True), transient=True)
+    prog = progress_bar(TextColumn("{task.fields[rate]}"), TimeRemainingColumn(), label=label)
     task = prog.add_task(label, total=None, rate="")
     import time
 

@@ -179,6 +179,22 @@ def find_demos(data: str | os.PathLike) -> list[Path]:
     return paths
 
 
+def dataset_preset(data: str | os.PathLike) -> str | None:
+    """The preset a dataset directory was rendered from (``kinograph dataset`` writes it into
+    index.json), or None when it has no index or the index names no preset."""
+    idx = Path(data) / "index.json"
+    if not idx.is_file():
+        return None
+    from kinograph.io.demo import read_text_file
+
+    try:
+        index = json.loads(read_text_file(idx))
+    except ValueError as e:
+        raise InputError(f"{idx}: not a dataset index (invalid JSON: {e})") from None
+    preset = index.get("preset") if isinstance(index, dict) else None
+    return preset if isinstance(preset, str) and preset else None
+
+
 def check_demo(path: Path):
     """Open a demo and check it has what the bench needs; returns the Demo."""
     from kinograph.io.demo import Demo
@@ -781,10 +797,16 @@ def render_seeds_markdown(doc: dict[str, Any]) -> str:
                  "—" if e["mean"] is None else f"{e['mean']:.2f}° ({e['min']:.2f}–{e['max']:.2f}°)"])
     if meta.get("preset") == "paper":
         body.append(["the paper (one real dataset)", "16/28", "10/28", "18/28", "16/28", "28/28", "4.34°"])
+    size = ""
+    if (meta.get("width", 640), meta.get("height", 480)) != (640, 480) or meta.get("frames") is not None:
+        size = f" at {meta.get('width', 640)}x{meta.get('height', 480)}" + (
+            f", {meta['frames']} frames a demo" if meta.get("frames") is not None else "")
+    seeds = f"{len(rows)} dataset seed{'s' if len(rows) != 1 else ''}"
+    workers = f"{meta['workers']} worker{'s' if meta['workers'] != 1 else ''}"
     return "\n".join([
         f"## Robustness over dataset seeds (`{meta['command']}`)", "",
-        f"The `{meta.get('preset')}` preset rendered with {len(rows)} dataset seeds (new dimensions, colours, viewpoints, lighting, "
+        f"The `{meta.get('preset')}` preset rendered{size} with {seeds} (new dimensions, colours, viewpoints, lighting, "
         f"motions, noise and captions per seed); Table I totals against groundtruth.json; \"ours\" = hard grounder, "
         f"GloVe, first caption; e_param = the per-object average over the objects with a correctly typed joint. "
-        f"{meta['seconds']:.0f} s in total ({meta['workers']} workers).", "",
+        f"{meta['seconds']:.0f} s in total ({workers}).", "",
         _md_table(head, body), ""])
