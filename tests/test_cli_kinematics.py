@@ -112,3 +112,40 @@ def test_fit_names_several_files_below_their_common_directory(tmp_path, cli):
 def test_console_script_help():
     r = subprocess.run([sys.executable, "-m", "kinograph", "fit", "--help"], capture_output=True, text=True)
     assert r.returncode == 0 and "--sigma-pos" in r.stdout
+
+
+def test_structure_out_writes_graph_and_urdf_that_replay(tmp_path, cli):
+    import mujoco
+
+    tracks, truth = chain_tracks(n=150)
+    files = []
+    for name, t in tracks.items():
+        write_track(tmp_path / f"{name}.csv", t)
+        files.append(str(tmp_path / f"{name}.csv"))
+    out = tmp_path / "model"
+    code, text, err = cli(["structure", "--sigma-pos", "0.003", "--sigma-rot", "0.01", "--out", str(out), *files])
+    assert code == 0, err
+    assert "URDF replay error (model vs the tracks)" in text and "wrote" in text
+    g = json.loads((out / "graph.json").read_text())
+    assert {(j["parent"], j["child"]): j["type"] for j in g["joints"]} == {k: v[0] for k, v in truth.items()}
+    assert g["urdf_replay_error"]["position_median_m"] < 0.02  # 3 mm noise a coordinate on each of two tracks
+    m = mujoco.MjModel.from_xml_path(str(out / "model.urdf"))
+    assert m.njnt == sum(1 for v in truth.values() if v[0] != "rigid")
+    code, _, err = cli(["structure", "--out", str(out), *files])  # not replaced without --force
+    assert code == 2 and "not empty" in err
+
+
+def test_structure_refuses_unsynchronised_timestamps(tmp_path, cli):
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    a.write_text("t,x,y,z\n0,0,0,0\n1,0,0,1\n2,0,0,2\n")
+    b.write_text("t,x,y,z\n100,0,0,0\n101,0,0,1\n102,0,0,2\n")
+    code, _, err = cli(["structure", str(a), str(b)])
+    assert code == 2 and "b.csv: row 1 is at t = 100 s" in err and "synchronized" in err
+
+
+@pytest.mark.parametrize("times, line", [("0,2,1,3", 4), ("0,0,0,0", 3)])
+def test_track_rows_must_be_in_time_order(tmp_path, times, line, cli):
+    f = tmp_path / "t.csv"
+    f.write_text("t,x,y,z\n" + "".join(f"{t},0,0,{0.1 * i}\n" for i, t in enumerate(times.split(","))))
+    code, _, err = cli(["fit", str(f)])
+    assert code == 2 and f"t.csv:{line}: time" in err and "time order" in err

@@ -190,6 +190,8 @@ def structure(
     sigma_rot: Optional[str] = typer.Option(None, "--sigma-rot", help=SIGMA_ROT_HELP, metavar="RAD"),
     up: Optional[str] = typer.Option(None, "--up", help=UP_HELP, metavar="X,Y,Z"),
     seed: int = typer.Option(0, help="Seed of the sample-consensus sampler."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Also write graph.json and model.urdf (the tree as a URDF, replayed against the tracks) into this directory (created)."),
+    force: bool = typer.Option(False, "--force", help="Replace a non-empty --out directory."),
 ) -> None:
     """Select the kinematic structure of K parts: every pair fitted, minimum spanning tree over −log p.
 
@@ -210,6 +212,10 @@ def structure(
         raise InputError(f"{same}: given twice (one track file per part)")
     if len(files) < 2:
         raise InputError("structure needs at least 2 track files (one per part)")
+    if out is not None:
+        from kinograph.cli.checks import check_output_dir
+
+        check_output_dir(out, force, inputs=list(files))
     cfg = FitConfig(
         sigma_pos=_sigma(sigma_pos, FitConfig.sigma_pos, "--sigma-pos"),
         sigma_rot=_sigma(sigma_rot, FitConfig.sigma_rot, "--sigma-rot"),
@@ -222,6 +228,7 @@ def structure(
         first = str(files[0])
         odd = next(k for k, v in lengths.items() if v != lengths[first])
         raise InputError(f"{odd}: has {lengths[odd]} poses but {first} has {lengths[first]}; part tracks must be synchronized")
+    _check_synchronised(files, tracks)
     names: list[str] = []
     for f in files:
         base = f.stem
@@ -230,6 +237,9 @@ def structure(
             name, i = f"{base}_{i}", i + 1
         names.append(name)
     graph = select_structure(dict(zip(names, tracks)), cfg, frame="input")
+    replay = None
+    if out is not None:
+        replay = _write_structure(out, force, graph, dict(zip(names, tracks)), files)
     if as_json:
         typer.echo(json.dumps(graph.to_dict(with_q=False), indent=2))
         return
@@ -248,6 +258,40 @@ def structure(
             *[f"{j.bic.get(k, float('nan')):.1f}" for k in ("rigid", "prismatic", "revolute")],
         )
     console.print(table)
+    if out is not None:
+        from kinograph.cli.learn import replay_line
+
+        console.print(replay_line(replay, "the tracks"), markup=False)
+        console.print(f"wrote {out}/graph.json, {out}/model.urdf")
+
+
+def _check_synchronised(files: list[Path], tracks: list) -> None:
+    """Tracks that carry timestamps must carry the same ones (row i of every file is one instant);
+    1 ms of disagreement is tolerated (clocks written with few digits)."""
+    from kinograph.errors import InputError
+
+    timed = [(f, t) for f, t in zip(files, tracks) if t.timestamps is not None]
+    for f, t in timed[1:]:
+        f0, t0 = timed[0]
+        d = np.abs(np.asarray(t.timestamps) - np.asarray(t0.timestamps))
+        if (d > 1e-3).any():
+            i = int(np.argmax(d > 1e-3))
+            raise InputError(f"{f}: row {i + 1} is at t = {t.timestamps[i]:g} s but {f0} row {i + 1} at "
+                             f"{t0.timestamps[i]:g} s; part tracks must be synchronized row for row")
+
+
+def _write_structure(out: Path, force: bool, graph, tracks: dict, files: list[Path]) -> dict:
+    """graph.json and model.urdf for ``kinograph structure --out`` (written atomically); returns
+    the URDF replay errors against the tracks (also in graph.json)."""
+    from kinograph.export import write_graph_json, write_urdf
+    from kinograph.export.replay import replay_summary
+    from kinograph.io.atomic import output_dir
+
+    with output_dir(out, force=force) as tmp:
+        write_urdf(tmp / "model.urdf", graph, name="kinograph_structure")
+        replay = replay_summary(tmp / "model.urdf", graph, tracks)
+        write_graph_json(tmp / "graph.json", graph, {"tracks": [str(f) for f in files], "urdf_replay_error": replay})
+    return replay
 
 
 @bench_app.command("fit")

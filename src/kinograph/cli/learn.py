@@ -105,12 +105,12 @@ def _article(object: str) -> str:
     return ("an " if name[:1].lower() in "aeiou" else "a ") + name
 
 
-def replay_line(replay: dict) -> str:
+def replay_line(replay: dict, against: str = "perceived poses") -> str:
     """The URDF replay error in one line: over the moving parts, and per part when several."""
     if not replay["parts"]:
         return ("URDF replay error: not measured (no moving part with orientations seen in two frames with its "
                 "joint values known; position-only parts are not replayed)")
-    line = (f"URDF replay error (model vs perceived poses): median {1000 * replay['position_median_m']:.1f} mm, "
+    line = (f"URDF replay error (model vs {against}): median {1000 * replay['position_median_m']:.1f} mm, "
             f"max {1000 * replay['position_max_m']:.1f} mm")
     if len(replay["parts"]) > 1:
         line += " (" + ", ".join(f"{p} {1000 * r['position_median_m']:.1f} mm" for p, r in replay["parts"].items()) + ")"

@@ -3,7 +3,7 @@
 * ``.log`` / ``.txt`` / anything else: one pose per line, ``x y z`` or ``x y z qx qy qz qw``; blank lines
   and lines starting with ``#`` are skipped. Every line of one file must have the same width.
 * ``.csv``: a header naming the columns; ``x,y,z`` required, ``qx,qy,qz,qw`` optional (all four or
-  none), ``t`` optional (seconds).
+  none), ``t`` optional (seconds, strictly increasing: rows in time order).
 * ``.json``: ``{"positions": [[x,y,z],...], "orientations": [[qx,qy,qz,qw],...] | null,
   "timestamps": [...] | null}`` or a bare list of 3- or 7-number rows.
 
@@ -206,6 +206,13 @@ def _make_track(path: Path, rows, ts, lines, min_poses: int) -> PoseTrack:
         T = np.asarray(ts, dtype=float)
         if not np.isfinite(T).all():
             raise InputError(f"{path}: NaN or infinite timestamp")
+        # a joint's zero is the first row's pose and a fit reads the rows in order: rows out of time
+        # order (or two at one time) would give a silently wrong range
+        back = np.flatnonzero(np.diff(T) <= 0)
+        if len(back):
+            i = int(back[0]) + 1
+            raise InputError(f"{path}:{lines[i]}: time {T[i]:g} s is not after the previous row's {T[i - 1]:g} s "
+                             f"(rows must be in time order, one per instant)")
     return PoseTrack(P, Q, T, None, name=path.stem, frame=str(path))
 
 
