@@ -149,3 +149,29 @@ def test_track_rows_must_be_in_time_order(tmp_path, times, line, cli):
     f.write_text("t,x,y,z\n" + "".join(f"{t},0,0,{0.1 * i}\n" for i, t in enumerate(times.split(","))))
     code, _, err = cli(["fit", str(f)])
     assert code == 2 and f"t.csv:{line}: time" in err and "time order" in err
+
+
+def _door_rows(n=80, seed=0):
+    """A door: hinge about z through (0.5, 0.2, 1.0), 0 -> 90 degrees, 3 mm noise; rows x y z qx qy qz qw."""
+    rng = np.random.default_rng(seed)
+    th = np.radians(90) * np.linspace(0, 1, n)
+    p = np.stack([0.5 + 0.4 * np.cos(th), 0.2 + 0.4 * np.sin(th), np.full(n, 1.0)], axis=1) + rng.normal(0, 0.003, (n, 3))
+    q = np.stack([np.zeros(n), np.zeros(n), np.sin(th / 2), np.cos(th / 2)], axis=1)
+    return np.hstack([p, q])
+
+
+def test_quaternions_in_wxyz_order_are_refused_not_misread(tmp_path, cli):
+    rows = _door_rows()
+    good, bad = tmp_path / "door.txt", tmp_path / "door_wxyz.txt"
+    np.savetxt(good, rows)
+    np.savetxt(bad, rows[:, [0, 1, 2, 6, 3, 4, 5]])  # w first
+    code, out, err = cli(["fit", "--json", str(good)])
+    assert code == 0, err
+    d = json.loads(out)[0]
+    assert d["type"] == "revolute" and abs(d["axis"][2]) > 0.99
+    code, _, err = cli(["fit", str(bad)])
+    assert code == 2 and "door_wxyz.txt: the orientations look like (w, x, y, z)" in err and len(err.splitlines()) == 1
+    world = tmp_path / "world.txt"
+    np.savetxt(world, np.tile([0, 0, 0, 0, 0, 0, 1.0], (len(rows), 1)))
+    code, _, err = cli(["structure", str(world), str(bad)])
+    assert code == 2 and "(w, x, y, z)" in err

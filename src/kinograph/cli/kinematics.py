@@ -122,6 +122,7 @@ def fit(
     results = []
     for f, t in zip(files, tracks):
         sel = fit_all(t, cfg)
+        check_quaternion_order(f, t, sel, cfg)
         results.append((f, t, sel))
     if as_json:
         out = []
@@ -229,6 +230,10 @@ def structure(
         odd = next(k for k, v in lengths.items() if v != lengths[first])
         raise InputError(f"{odd}: has {lengths[odd]} poses but {first} has {lengths[first]}; part tracks must be synchronized")
     _check_synchronised(files, tracks)
+    from kinograph.kinematics import fit_all
+
+    for f, t in zip(files, tracks):  # each part's own track, fitted against the tracks' frame
+        check_quaternion_order(f, t, fit_all(t, cfg), cfg)
     names: list[str] = []
     for f in files:
         base = f.stem
@@ -263,6 +268,27 @@ def structure(
 
         console.print(replay_line(replay, "the tracks"), markup=False)
         console.print(f"wrote {out}/graph.json, {out}/model.urdf")
+
+
+def check_quaternion_order(path: Path, track, sel, cfg) -> None:
+    """Refuse a track whose quaternions are evidently in w,x,y,z order. Read as (x, y, z, w) they
+    leave many poses outliers of every joint; read as (w, x, y, z) a joint explains them. Only then
+    is the track fitted twice: a track the best joint explains (outliers <= 20 %) is taken as
+    written, and a part that barely turns looks the same in both orders, so it is never refused."""
+    from dataclasses import replace
+
+    from kinograph.errors import InputError
+    from kinograph.kinematics import fit_all
+
+    best = sel.best
+    if not track.has_orientation or best.outlier_ratio <= 0.2:
+        return
+    alt = fit_all(replace(track, orientations=np.asarray(track.orientations)[:, [1, 2, 3, 0]]), cfg).best
+    if alt.outlier_ratio < 0.1 and alt.outlier_ratio < 0.5 * best.outlier_ratio:
+        raise InputError(
+            f"{path}: the orientations look like (w, x, y, z): read as (x, y, z, w), kinograph's order, "
+            f"{best.outlier_ratio:.0%} of the poses are outliers of the best joint ({best.type}), read as "
+            f"(w, x, y, z) {alt.outlier_ratio:.0%} ({alt.type}); put w last, or name the CSV columns qw,qx,qy,qz")
 
 
 def _check_synchronised(files: list[Path], tracks: list) -> None:
