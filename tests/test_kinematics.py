@@ -150,3 +150,41 @@ def test_a_joint_that_moves_briefly_and_rests_at_its_limit_is_not_rigid():
     w_transit, w_lo, w_hi = sel.best.params["rest_weights"]
     assert w_hi > 0.7 and w_transit < 0.3  # mostly at rest at the far end of the range
     assert fit_all(track, FitConfig(thin=False, rest_at_limits=False)).best.type == "rigid"
+
+
+@pytest.mark.parametrize("kwargs, needle", [
+    ({"sigma_pos": 0}, "sigma_pos must be a positive number"),
+    ({"sigma_pos": float("nan")}, "sigma_pos"),
+    ({"sigma_rot": -1.0}, "sigma_rot"),
+    ({"n_hypotheses": 0}, "n_hypotheses must be an integer >= 1"),
+    ({"outlier_extent": 0.0}, "outlier_extent"),
+    ({"up": (0, 0, 0)}, "up must be a non-zero vector"),
+    ({"up": (0, 1)}, "up must be a non-zero vector"),
+])
+def test_fit_config_refuses_bad_settings(kwargs, needle):
+    from kinograph.errors import InputError
+    from kinograph.kinematics import FitConfig
+
+    with pytest.raises(InputError, match=needle):
+        FitConfig(**kwargs)
+
+
+def test_the_api_names_bad_arguments():
+    from kinograph.errors import InputError
+    from kinograph.kinematics import fit_all, select_structure
+    from kinograph.types import PoseTrack
+
+    p = np.c_[np.linspace(0, 0.3, 20), np.zeros(20), np.zeros(20)]
+    with pytest.raises(InputError, match="expected a kinograph.types.PoseTrack"):
+        fit_all(p)
+    with pytest.raises(InputError, match="types must be some of"):
+        fit_all(PoseTrack(p), types=())
+    q = np.tile([0, 0, 0, 1.0], (20, 1))
+    q[3] = 0
+    with pytest.raises(InputError, match="pose 3 has a zero quaternion"):
+        fit_all(PoseTrack(p, q))
+    with pytest.raises(InputError, match="expected a dict of part name"):
+        select_structure([PoseTrack(p), PoseTrack(p)])
+    # non-unit quaternions are normalised, not fitted as they are
+    q2 = np.tile([0, 0, 0, 2.0], (20, 1))
+    assert fit_all(PoseTrack(p, q2)).best.type == "prismatic"

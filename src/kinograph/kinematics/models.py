@@ -37,6 +37,7 @@ are comparable. Tracks must be in time order for this estimate.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -68,6 +69,30 @@ class FitConfig:
     up: tuple[float, float, float] | None = None  # the scene's vertical in the track's frame (held axes)
     rest_at_limits: bool = True  # latent configuration: at rest at an end of the range, or in transit
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        """Refuse settings that would end in a numpy error (or a silently wrong fit) later."""
+        def positive(name: str, v, none_ok: bool = False) -> None:
+            if v is None and none_ok:
+                return
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not (
+                    math.isfinite(v) and v > 0):
+                raise InputError(f"FitConfig: {name} must be a positive number{' or None (estimate it)' if none_ok else ''}, "
+                                 f"got {v!r}")
+
+        positive("sigma_pos", self.sigma_pos, True)
+        positive("sigma_rot", self.sigma_rot, True)
+        for name in ("sigma_pos_floor", "sigma_rot_floor", "outlier_extent"):
+            positive(name, getattr(self, name))
+        for name, least in (("n_hypotheses", 1), ("score_subsample", 3), ("refine_subsample", 3),
+                            ("refine_iterations", 1), ("refine_rounds", 1), ("em_iterations", 1)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < least:
+                raise InputError(f"FitConfig: {name} must be an integer >= {least}, got {v!r}")
+        if self.up is not None:
+            u = np.asarray(self.up, dtype=float) if not isinstance(self.up, str) else np.zeros(0)
+            if u.shape != (3,) or not np.isfinite(u).all() or np.linalg.norm(u) < 1e-9:
+                raise InputError(f"FitConfig: up must be a non-zero vector of 3 numbers (or None), got {self.up!r}")
 
 
 @dataclass(frozen=True)
@@ -787,6 +812,8 @@ _MODELS: dict[str, _Model] = {"rigid": Rigid(), "prismatic": Prismatic(), "revol
 
 
 def _check_track(track: PoseTrack) -> PoseTrack:
+    if not isinstance(track, PoseTrack):
+        raise InputError(f"expected a kinograph.types.PoseTrack(positions, orientations), got {type(track).__name__}")
     t = track.compact()
     if len(t) < 3:
         raise InputError(f"{track.name or 'track'}: needs at least 3 valid poses, got {len(t)}")
@@ -794,6 +821,12 @@ def _check_track(track: PoseTrack) -> PoseTrack:
         t.orientations is not None and not np.all(np.isfinite(t.orientations))
     ):
         raise InputError(f"{track.name or 'track'}: contains NaN or infinite values")
+    if t.orientations is not None:
+        norms = np.linalg.norm(t.orientations, axis=1)
+        if (norms < 1e-6).any():
+            raise InputError(f"{track.name or 'track'}: pose {int(np.argmax(norms < 1e-6))} has a zero quaternion")
+        if (np.abs(norms - 1.0) > 1e-6).any():  # unit quaternions (x, y, z, w) from here on
+            t = PoseTrack(t.positions, t.orientations / norms[:, None], t.timestamps, None, name=t.name, frame=t.frame)
     return t
 
 
@@ -949,6 +982,9 @@ def fit_all(track: PoseTrack, config: FitConfig = FitConfig(), types=TYPES, fram
     so that every pair of a structure is scored on the same frames); default: this track's own
     :func:`thin_mask`.
     """
+    types = tuple(types)
+    if not types or any(ty not in TYPES for ty in types):
+        raise InputError(f"fit_all: types must be some of {', '.join(TYPES)}, got {types!r}")
     t = _check_track(track)
     sigma = estimate_sigma(t, config)
     if frames is not None:

@@ -26,6 +26,8 @@ STATIC_NAMES = ("world", "background")
 
 
 def _check_lengths(tracks: dict[str, PoseTrack]) -> None:
+    if not isinstance(tracks, dict) or not all(isinstance(t, PoseTrack) for t in tracks.values()):
+        raise InputError(f"expected a dict of part name -> kinograph.types.PoseTrack, got {type(tracks).__name__}")
     lengths = {name: len(t) for name, t in tracks.items()}
     if len(set(lengths.values())) > 1:
         desc = ", ".join(f"{k} has {v}" for k, v in lengths.items())
@@ -128,6 +130,7 @@ def select_structure(
     tracks: dict[str, PoseTrack], config: FitConfig = FitConfig(), frame: str = "input"
 ) -> KinematicGraph:
     """Vision-only structure selection: each pair's lowest-BIC model, cost BIC/2, minimum spanning tree."""
+    _check_lengths(tracks)
     if len(tracks) < 2:
         raise InputError(f"structure selection needs at least 2 part tracks, got {len(tracks)}")
     sels = fit_pairs(tracks, config)
