@@ -286,3 +286,10 @@ def test_a_joint_tracked_in_few_frames_is_flagged():
     lines = coverage_lines(KinematicGraph(["world", "part1", "part2"], [door, lid], "camera0"))
     assert lines == ["world → part1: joint value known in 40 of 100 frames (the part or its parent was not tracked "
                      "in the rest): its range and the URDF limits cover only the tracked motion"]
+    # a range that ends short of the per-frame values (the fit took a slipped stretch for outliers)
+    q2 = np.linspace(0.0, np.radians(390), 100)
+    spin = Joint("world", "part1", "revolute", np.array([0, 1.0, 0]), np.zeros(3), (0.0, np.radians(222)), q2, {}, {},
+                 "vision", {})
+    lines = coverage_lines(KinematicGraph(["world", "part1"], [spin], "camera0"))
+    assert lines == ["world → part1: 43 of 100 frames lie beyond its range 0.0° … 222.0° (they reach 0.0° … 390.0°): the "
+                     "fit took them for outliers, so the range and the URDF limits may end short of the motion"]

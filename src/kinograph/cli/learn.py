@@ -72,19 +72,37 @@ def _learn_options(language: str, backend: str, up: str | None):
     return replace(opts, vision=vision, fusion=replace(opts.fusion, fit=replace(opts.fusion.fit, up=parse_up(up))))
 
 
-def coverage_lines(graph, min_fraction: float = 0.75) -> list[str]:
-    """One line per moving joint whose value is known in fewer than ``min_fraction`` of the frames
-    (its part, or its parent, was not tracked in the rest): its range — and the URDF's limits — span
-    only the motion seen while it was tracked."""
+BEYOND_RANGE = {"revolute": np.radians(2.0), "prismatic": 0.01}  # beyond a range's end by more than this
+
+
+def coverage_lines(graph, min_fraction: float = 0.75, max_beyond: float = 0.1) -> list[str]:
+    """One line per moving joint whose range and URDF limits do not cover its motion:
+
+    * its value is known in fewer than ``min_fraction`` of the frames (its part, or its parent, was
+      not tracked in the rest): they span only the motion seen while it was tracked;
+    * more than ``max_beyond`` of its known per-frame values lie beyond its range (by over 2° or
+      1 cm): the fit took those poses for outliers (e.g. the perceived orientation slipped), so the
+      range ends short of the motion."""
+    from kinograph.cli.kinematics import fmt_range
+
     lines = []
     for j in graph.joints:
         if j.type == "rigid" or j.q is None or len(j.q) == 0:
             continue
-        known = int(np.isfinite(np.asarray(j.q, float)).sum())
-        if known < min_fraction * len(j.q):
-            lines.append(f"{j.parent} → {j.child}: joint value known in {known} of {len(j.q)} frames (the part or its "
+        q = np.asarray(j.q, float)
+        known = int(np.isfinite(q).sum())
+        if known < min_fraction * len(q):
+            lines.append(f"{j.parent} → {j.child}: joint value known in {known} of {len(q)} frames (the part or its "
                          f"parent was not tracked in the rest): its range and the URDF limits cover only the tracked "
                          f"motion")
+        tol = BEYOND_RANGE.get(j.type, 0.0)
+        qk = q[np.isfinite(q)]
+        out = (qk < j.range[0] - tol) | (qk > j.range[1] + tol)
+        if known and out.sum() > max_beyond * known:
+            reach = (float(qk.min()), float(qk.max()))
+            lines.append(f"{j.parent} → {j.child}: {int(out.sum())} of {known} frames lie beyond its range "
+                         f"{fmt_range(j.type, j.range)} (they reach {fmt_range(j.type, reach)}): the fit took them "
+                         f"for outliers, so the range and the URDF limits may end short of the motion")
     return lines
 
 
