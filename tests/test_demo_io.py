@@ -396,3 +396,34 @@ def test_read_text_file_missing(tmp_path):
     assert str(e.value) == f"{tmp_path / 'nope.txt'}: no such file"
     (tmp_path / "ok.txt").write_bytes(b"\xef\xbb\xbfhi\n")
     assert read_text_file(tmp_path / "ok.txt") == "hi\n"
+
+
+def test_temporaries_of_killed_runs_are_swept(tmp_path):
+    """A SIGKILLed run cannot remove its hidden temporary; the next write of that output removes
+    those of dead processes on this host and keeps a live one's."""
+    import os
+    import subprocess
+    import sys
+
+    from kinograph.io.atomic import _host, output_dir, write_bytes
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    host = _host()
+    stale_dir = tmp_path / f".out.{host}-{dead.pid}.x1y2.tmp"
+    stale_dir.mkdir()
+    (stale_dir / "frame.png").write_bytes(b"half")
+    stale_old = tmp_path / f".out.old.{dead.pid}"
+    stale_old.mkdir()
+    live = tmp_path / f".out.{host}-{os.getppid()}.z9.tmp"   # a running process's: kept
+    live.mkdir()
+    other_host = tmp_path / f".out.elsewhere-{dead.pid}.q.tmp"  # another machine's (shared disk): kept
+    other_host.mkdir()
+    with output_dir(tmp_path / "out") as d:
+        (d / "a.txt").write_text("ok")
+    assert (tmp_path / "out" / "a.txt").read_text() == "ok"
+    assert not stale_dir.exists() and not stale_old.exists() and live.exists() and other_host.exists()
+    stale_file = tmp_path / f".r.json.{host}-{dead.pid}.abc.tmp"
+    stale_file.write_text("{")
+    write_bytes(tmp_path / "r.json", b"{}")
+    assert not stale_file.exists() and (tmp_path / "r.json").read_bytes() == b"{}"

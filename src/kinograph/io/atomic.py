@@ -1,13 +1,64 @@
-"""Atomic output: a crash never leaves a half-written file or directory behind."""
+"""Atomic output: a crash never leaves a half-written file or directory behind.
+
+Results are written into a hidden temporary sibling, ``.NAME.HOST-PID.XXXX.tmp``, and renamed into
+place. An exception, Ctrl-C or SIGTERM removes it; a process killed outright (SIGKILL, power loss)
+cannot, so the next write of the same output on the same host removes the temporaries (and
+``.NAME.old.PID`` leftovers of a replacement) whose process is gone.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
+import socket
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+
+
+def _host() -> str:
+    return re.sub(r"[^A-Za-z0-9_-]", "_", socket.gethostname() or "host")
+
+
+def _temp_prefix(name: str) -> str:
+    return f".{name}.{_host()}-{os.getpid()}."
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OSError):
+        return True  # another user's process, or we cannot tell: keep its files
+    return True
+
+
+def sweep_stale(path: str | os.PathLike) -> list[Path]:
+    """Remove the temporaries that killed runs left beside ``path`` (written on this host by a
+    process that no longer exists); returns what was removed."""
+    path = Path(path)
+    parent = path.parent
+    tmp = re.compile(rf"^\.{re.escape(path.name)}\.{re.escape(_host())}-(\d+)\..*\.tmp$")
+    old = re.compile(rf"^\.{re.escape(path.name)}\.old\.(\d+)$")
+    removed = []
+    try:
+        entries = list(parent.iterdir())
+    except OSError:
+        return removed
+    for e in entries:
+        m = tmp.match(e.name) or old.match(e.name)
+        if m is None or int(m.group(1)) == os.getpid() or _alive(int(m.group(1))):
+            continue
+        if e.is_dir() and not e.is_symlink():
+            shutil.rmtree(e, ignore_errors=True)
+        else:
+            with contextlib.suppress(OSError):
+                e.unlink()
+        removed.append(e)
+    return removed
 
 
 def write_text(path: str | os.PathLike, text: str) -> None:
@@ -42,8 +93,9 @@ def write_bytes(path: str | os.PathLike, data: bytes) -> None:
     if path.is_dir():
         raise InputError(f"{shown}: is a directory, expected a file path")
     _make_parent(shown)
+    sweep_stale(path)
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        fd, tmp = tempfile.mkstemp(prefix=_temp_prefix(path.name), suffix=".tmp", dir=path.parent)
     except OSError as e:
         raise _unwritable(shown.parent, e) from None
     try:
@@ -94,8 +146,9 @@ def output_dir(out: str | os.PathLike, force: bool = False) -> Iterator[Path]:
     out = shown.resolve()  # "." or "..": a real name for the temporary sibling and the rename
     in_place = check_replaceable(shown, force)
     _make_parent(shown)
+    sweep_stale(out)
     try:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+        tmp = Path(tempfile.mkdtemp(prefix=_temp_prefix(out.name), suffix=".tmp", dir=out.parent))
     except OSError as e:
         raise _unwritable(shown.parent, e) from None
     try:
