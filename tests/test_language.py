@@ -304,3 +304,19 @@ def test_all_caps_and_title_case_captions_parse_like_sentence_case(caption):
 
     assert [(v.verb, v.noun) for v in parse_caption(caption)] == [("slide", "drawer")]
     assert sentence_case("A person pushes the IKEA drawer.") == "A person pushes the IKEA drawer."  # ordinary case kept
+
+
+
+@pytest.mark.parametrize("caption, expected", [
+    ("The drawer slides OUT.", [("slide", "drawer")]),          # capitals for emphasis: 'OUT' was the noun
+    ("The door ROTATES slowly.", [("rotate", "door")]),
+    ("The door!!! rotates.", [("rotate", "door")]),             # '!!!' cut the sentence before its verb
+    ("The door... rotates.", [("rotate", "door")]),
+    ("The lid … opens.", [("open", "lid")]),
+    ("The door rotates!! The drawer slides.", [("rotate", "door"), ("slide", "drawer")]),  # sentence ends kept
+])
+def test_emphasis_capitals_and_punctuation_runs(caption, expected):
+    from kinograph.language.parsing import parse_caption, sentence_case
+
+    assert [(v.verb, v.noun) for v in parse_caption(caption)] == expected
+    assert sentence_case("Pull the IKEA drawer out.") == "Pull the IKEA drawer out."  # a name in capitals is kept

@@ -114,16 +114,33 @@ def check_caption(caption: str, where: str = "caption") -> str:
 def sentence_case(text: str) -> str:
     """A caption in ALL CAPS or Title Case, lower-cased with its sentences' first letters kept: the
     tagger reads capitalised words as proper nouns ("The Drawer Slides Out." has no verb for it).
-    Text in ordinary case is returned as it is."""
+    In ordinary text, an English function word or motion verb in capitals for emphasis ("slides
+    OUT", "it ROTATES") is lower-cased (a name in capitals, "IKEA", is kept), and a run of
+    ``!``/``?``/``...`` before a lower-case word ("The door!!! rotates.") is dropped: it ends no
+    sentence, and the tagger would cut the sentence there."""
+    text = re.sub(r"\s*(?:[!?.]{2,}|…|[!?])\s+(?=[a-z])", " ", text)
     words = [w for w in re.findall(r"[A-Za-z]+", text) if len(w) > 1]
     if len(words) < 2:
         return text
     caps = sum(w.isupper() for w in words) / len(words)
     title = sum(w[0].isupper() for w in words) / len(words)
     if caps < 0.6 and title < 0.8:
-        return text
+        return re.sub(r"\b[A-Z]{2,}\b", lambda m: m.group(0).lower() if _emphasis(m.group(0)) else m.group(0), text)
     low = text.lower()
     return re.sub(r"(^|[.!?]\s+)([a-z])", lambda m: m.group(1) + m.group(2).upper(), low)
+
+
+def _emphasis(word: str) -> bool:
+    """A word in capitals that is an English function word or one of our motion verbs (any
+    inflection): capitals for emphasis, not a name or an acronym."""
+    from lemminflect import getLemma
+    from spacy.lang.en.stop_words import STOP_WORDS
+
+    low = word.lower()
+    if low in STOP_WORDS:
+        return True
+    motion = word_lists().motion_verbs
+    return low in motion or any(lem in motion for lem in getLemma(low, upos="VERB"))
 
 
 def parse_caption(caption: str, where: str = "caption") -> list[VerbNoun]:
