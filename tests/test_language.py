@@ -320,3 +320,16 @@ def test_emphasis_capitals_and_punctuation_runs(caption, expected):
 
     assert [(v.verb, v.noun) for v in parse_caption(caption)] == expected
     assert sentence_case("Pull the IKEA drawer out.") == "Pull the IKEA drawer out."  # a name in capitals is kept
+
+
+@pytest.mark.parametrize("caption, expected", [
+    ("A person pulls the top drawer open.", [("top drawer", "pull")]),     # small clause: 'the drawer open'
+    ("She pushes the bottom drawer closed.", [("bottom drawer", "push"), ("bottom drawer", "close")]),
+    ("She pulls the drawer open and the lid spins.", [("drawer", "pull"), ("lid", "spin")]),   # 'lid spins' was a noun
+    ("The base swivels and then the neck is lifted up.", [("base", "swivel"), ("neck", "lift")]),
+    ("The drawer slides shut.", [("drawer", "slide")]),
+])
+def test_small_clauses_and_verbs_tagged_as_nouns(caption, expected):
+    from kinograph.language.parsing import parse_caption
+
+    assert [(v.noun, v.verb) for v in parse_caption(caption)] == expected

@@ -189,6 +189,10 @@ class _Analysis:
         lemma = cands[0]
         if lemma == low or lemma not in self.wl.motion_verbs:
             return None
+        if t.dep_ not in _ARG_DEPS and self._clause_end_after_compound(t):
+            # "... and the lid spins.", "the base swivels and then ...": a clause "DET NOUN VERB-s"
+            # ending there, parsed as one noun phrase whose head is the verb
+            return lemma
         if t.dep_ == "dobj":
             # "the drawer slides out, the lid spins ...": a new clause after a comma parsed as the
             # object of the previous verb; the real subject is the compound on its left
@@ -223,6 +227,18 @@ class _Analysis:
         if prev is not None and t.dep_ == "ROOT" and prev.pos_ == "ADJ" and prev.i > 0 and prev.nbor(-1).pos_ == "DET":
             return lemma
         return None
+
+    def _clause_end_after_compound(self, t: Any) -> bool:
+        """``t`` follows a noun compounded onto it ("lid spins") and ends a clause: the sentence
+        or the text ends, or a conjunction, "then", "while" or a punctuation mark follows."""
+        if t.i == 0:
+            return False
+        prev = self.doc[t.i - 1]
+        if not (prev.dep_ == "compound" and prev.head.i == t.i and (prev.pos_ in ("NOUN", "PROPN") or prev.tag_ in _NOUN_TAGS)):
+            return False
+        nxt = self.doc[t.i + 1] if t.i + 1 < len(self.doc) else None
+        return (nxt is None or nxt.is_punct or nxt.pos_ in ("CCONJ", "SCONJ")
+                or nxt.text.lower() in ("then", "while", "as", "slowly", "quickly"))
 
     def is_verb(self, t: Any) -> bool:
         if t.i in self.repaired:
@@ -345,6 +361,10 @@ class _Analysis:
         obj_toks = [c for c in kids if c.dep_ in _OBJ_DEPS]
         # nominal complements mis-labelled as clauses ("lifts the laptop *lid*" as ccomp)
         obj_toks += [c for c in kids if c.dep_ in ("ccomp", "xcomp", "oprd") and c.i > v.i and self._is_noun(c)]
+        # a small clause: "pulls [the top drawer open]" parsed as a clause "the drawer open" whose
+        # subject is the part moved
+        obj_toks += [s for c in kids if c.dep_ in ("ccomp", "xcomp", "oprd") and c.i > v.i
+                     and c.text.lower() in _RESULT_WORDS for s in c.children if s.dep_ in _SUBJ_DEPS and s.i < c.i]
         objs, _ = self._resolve_all(obj_toks, relcl_head)
         if objs:
             return objs, True
@@ -398,7 +418,8 @@ def _extract(doc: Any) -> list[VerbNoun]:
     for t in doc:
         if not an.is_motion_verb(t):
             continue
-        if any(c.dep_ in ("nsubj", "nsubjpass") and c.i in an.repaired for c in t.children):
+        if t.text.lower() in _RESULT_WORDS and any(c.dep_ in ("nsubj", "nsubjpass") and c.i in an.repaired
+                                                   for c in t.children):
             continue  # resultative word whose "subject" is the real (repaired) verb: "slides shut"
         verb = an.lemma(t)
         if not verb.isalpha():
