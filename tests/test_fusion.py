@@ -247,3 +247,51 @@ def test_caption_report_covers_every_joint_of_a_named_part():
     assert len(rep) == 2
     assert any(r.startswith("'drawer' (") and "→ partA (joint to background)" in r for r in rep)
     assert any(r.startswith("'door' (") and "→ partB (joint to background)" in r for r in rep)
+
+
+def test_a_caption_read_as_the_wrong_motion_does_not_make_a_moving_part_rigid():
+    """Vision: prismatic, barely ahead of rigid, revolute far behind. A verb read as a rotation
+    ('glides' in GloVe) penalised prismatic and the joint came out rigid — a motion verb is no
+    evidence for 'no motion'."""
+    tr = {"background": _static(), "part1": _line("part1", length=0.05, noise=0.006, seed=7)}
+    sels = fit_pairs(tr, FitConfig())
+    s = sels[("background", "part1")]
+    assert s.best.type == "prismatic" and s.models["rigid"].bic - s.best.bic < 2
+    assert s.models["revolute"].bic - s.best.bic > 16
+    m = [Mention("drawer", "drawer", "glide", "revolute", Likelihood(0.0, 1.0), 0, False)]
+    assert fuse(tr, m, selections=sels).graph.joints[0].type == "prismatic"
+    # where vision finds no motion, a verb still cannot make one
+    still = {"background": _static(), "part1": _line("part1", length=0.0, noise=0.004, seed=3)}
+    assert fuse(still, m).graph.joints[0].type == "rigid"
+
+
+def _base_and_neck(seed: int, arc: float, n: int = 80):
+    """world -> base (turns 40 deg about y) -> neck (slides 6 cm along an arc of radius ``arc``,
+    which vision alone reads as revolute)."""
+    from scipy.spatial.transform import Rotation as R
+
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, 1, n)
+    Rb = R.from_rotvec(np.c_[np.zeros(n), np.clip(2 * t, 0, 1) * np.radians(40), np.zeros(n)])
+    pb = np.tile([0, 0, 2.0], (n, 1))
+    th = np.clip(2 * t - 1, 0, 1) * 0.06 / arc
+    local = np.c_[arc * (1 - np.cos(th)), -0.2 - arc * np.sin(th), np.zeros(n)]
+    pn = pb + Rb.apply(local) + rng.normal(0, 0.008, (n, 3))
+    Rn = (Rb * R.from_rotvec(np.c_[np.zeros(n), np.zeros(n), th])) * R.from_rotvec(rng.normal(0, 0.04, (n, 3)))
+    pb_seen = pb + rng.normal(0, 0.004, (n, 3))
+    qb_seen = (Rb * R.from_rotvec(rng.normal(0, 0.02, (n, 3)))).as_quat()
+    return {"world": _static("world", n), "base": PoseTrack(pb_seen, qb_seen, name="base"),
+            "neck": PoseTrack(pn, Rn.as_quat(), name="neck")}
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_true_sentence_about_the_parent_does_not_undo_the_childs(seed):
+    """'The neck slides.' makes base -> neck prismatic; adding 'The base rotates.' (true, about
+    the base's own joint to the world) used to score base -> neck with the base's verb and undo it."""
+    tr = _base_and_neck(seed, 1.0)
+    sels = fit_pairs(tr, FitConfig())
+    assert sels[("base", "neck")].best.type == "revolute"  # vision alone is wrong here
+    for caption in ("The neck slides.", "The base rotates. The neck slides."):
+        r = fuse(tr, caption, "dictionary", selections=sels)
+        e = next(d for (a, b), d in r.edges.items() if {a, b} == {"base", "neck"})
+        assert (e.type, e.group) == ("prismatic", "neck"), caption

@@ -8,7 +8,7 @@ Given the part tracks (vision, D_v) and the caption's Mentions (language, D_l):
    them ("the drawers slide" after "the top drawer", "the bottom drawer") adds its mentions to
    each group of that head noun. A mention without a noun is a group of its own. A group's lingual log-likelihood per type is the sum over its mentions of
    log max(p(M), p_floor) (verbs are independent observations), *shifted so that the best moving
-   type scores 0*; ``rigid`` scores 0 too. So the lingual term only ever penalises the moving type a
+   type scores 0*; ``rigid`` scores 0 too (but see 3.). So the lingual term only ever penalises the moving type a
    caption argues against, never rewards rigid (a motion verb is not evidence for "no motion")
    nor penalises it (the paper's verbs say nothing about rigidity: rigid vs. moving stays vision's
    call), and an ambiguous verb (0.5/0.5) changes nothing at all. ``p_floor`` (default 1e-3,
@@ -28,9 +28,14 @@ Given the part tracks (vision, D_v) and the caption's Mentions (language, D_l):
 3. **Combined BIC per edge** (eq. 8): for the pair (i, j) and model M,
    BIC(M) = −2 (log p(D_v | M, θ̂) + log p(D_l | M)) + k log(n_v + n_l), with n_v the visual
    observations of the fit and n_l the mentions applied. A mention describes how its part moves
-   relative to its neighbour in the tree, which is not known while edges are scored; an edge
-   between two named parts therefore takes whichever of the two groups explains it better (lower
-   BIC); an edge with one named part takes that part's group; an edge with none keeps its visual BIC.
+   relative to its parent in the tree ("the base rotates. The neck slides."), which is not known
+   while edges are scored: an edge between two named parts first takes whichever of the two
+   groups explains it better (lower BIC), then, once a tree says which part is the child, the
+   child's group, and the tree is rebuilt until it no longer changes (a true sentence about the
+   base would otherwise decide the neck's joint); an edge with one named part takes that part's
+   group; an edge with none keeps its visual BIC. Where vision finds a pair moving, ``rigid``
+   takes the lingual term of the most contradicted moving type: a motion verb says the part
+   moves, so a caption read as the wrong type cannot make it rigid.
    A revolute fit that sweeps less than ``min_revolute_sweep`` (3°) is a straight path seen as an
    arc of huge radius: its lingual term is the prismatic one, so a verb read as a rotation ("drag"
    in GloVe) cannot bend a straight push into a revolute joint — vision decides between them.
@@ -202,17 +207,26 @@ def _edge_options(sel: Selection, group: NounGroup | None, min_sweep: float = 0.
     if group is None:
         return {t: m.bic for t, m in sel.models.items()}, 0
     nl = group.n
+    # a motion verb says the part moves: where vision found it moving, a caption that argues
+    # against one moving type must not make it rigid instead ("the drawer glides out" read as a
+    # rotation turned a drawer rigid): rigid is then as contradicted as the most contradicted type
+    moves = sel.best.type in MOVING
     out = {}
     for t, m in sel.models.items():
         n = max(int(m.n), 1)
         lt = t
         if t == "revolute" and abs(float(m.range[1]) - float(m.range[0])) < min_sweep:
             lt = "prismatic"  # a degenerate arc: the caption cannot prefer it to a translation
-        out[t] = m.bic + m.k * (math.log(n + nl) - math.log(n)) - 2.0 * group.lingual.get(lt, 0.0)
+        lin = group.lingual.get(lt, 0.0)
+        if t == "rigid" and moves:
+            lin = min(group.lingual.get(x, 0.0) for x in MOVING)
+        out[t] = m.bic + m.k * (math.log(n + nl) - math.log(n)) - 2.0 * lin
     return out, nl
 
 
 def _score_edge(sel: Selection, cands: list[NounGroup], min_sweep: float = 0.0) -> tuple[dict[str, float], NounGroup | None, int]:
+    """The combined BIC of one pair: with the group that explains it better when both parts are
+    named (``cands``: the candidate groups), the one group, or none."""
     if not cands:
         b, nl = _edge_options(sel, None)
         return b, None, nl
@@ -224,6 +238,47 @@ def _score_edge(sel: Selection, cands: list[NounGroup], min_sweep: float = 0.0) 
             best = (v, b, g, nl)
     assert best is not None
     return best[1], best[2], best[3]
+
+
+def _tree_with_child_groups(parts: list[str], sels: dict[tuple[str, str], Selection], ass: dict[str, NounGroup],
+                            config: FusionConfig, rounds: int = 3):
+    """Score every pair under one assignment and take the minimum spanning tree. A caption's verb
+    describes how its part moves relative to its parent ("the base rotates. The neck slides": the
+    base to the world, the neck to the base), so a tree edge between two named parts is scored,
+    once the tree says which is the child, with the child's group; the tree is rebuilt until it no
+    longer changes (at most ``rounds`` times). Before that, and for edges off the tree, the group
+    that explains the pair better stands in. Returns ({pair: (bic, group, n_lingual, type)},
+    total BIC of the tree)."""
+    root = next((p for p in config.background if p in parts), parts[0])
+    child: dict[tuple[str, str], str] = {}
+    tree: set[frozenset] | None = None
+    for _ in range(rounds):
+        G = nx.Graph()
+        G.add_nodes_from(parts)
+        scored = {}
+        for (a, b), sel in sels.items():
+            ga, gb = ass.get(a), ass.get(b)
+            c = child.get((a, b))
+            if ga is not None and gb is not None and c is not None:
+                cands = [ga if c == a else gb]
+            else:
+                cands = [g for g in (ga, gb) if g is not None]
+            bic, g, nl = _score_edge(sel, cands, config.min_revolute_sweep)
+            t = min(bic, key=bic.get)
+            scored[(a, b)] = (bic, g, nl, t)
+            G.add_edge(a, b, weight=bic[t] / 2.0)
+        T = nx.minimum_spanning_tree(G, weight="weight")
+        edges = {frozenset(e) for e in T.edges()}
+        if edges == tree:
+            break
+        tree = edges
+        child = {}
+        for comp in nx.connected_components(T):
+            r = root if root in comp else min(comp, key=parts.index)
+            for p, c in nx.bfs_edges(T, r):
+                child[(p, c)] = child[(c, p)] = c
+    total = sum(2.0 * d["weight"] for _, _, d in T.edges(data=True))
+    return scored, total
 
 
 def _assignments(groups: list[NounGroup], targets: list[str]):
@@ -279,17 +334,7 @@ def fuse(
     tried = 0
     for ass in _assignments(groups, targets):
         tried += 1
-        G = nx.Graph()
-        G.add_nodes_from(parts)
-        scored = {}
-        for (a, b), sel in sels.items():
-            cands = [g for g in (ass.get(a), ass.get(b)) if g is not None]
-            bic, g, nl = _score_edge(sel, cands, config.min_revolute_sweep)
-            t = min(bic, key=bic.get)
-            scored[(a, b)] = (bic, g, nl, t)
-            G.add_edge(a, b, weight=bic[t] / 2.0)
-        T = nx.minimum_spanning_tree(G, weight="weight")
-        total = sum(2.0 * d["weight"] for _, _, d in T.edges(data=True))
+        scored, total = _tree_with_child_groups(parts, sels, ass, config)
         # more groups than parts: an assignment that leaves an informative group out for an
         # uninformative one ("pulls the handle" 0.5/0.5 instead of "the door rotates") would
         # escape the caption — place as many informative groups as possible; then as many
