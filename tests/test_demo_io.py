@@ -427,3 +427,36 @@ def test_temporaries_of_killed_runs_are_swept(tmp_path):
     stale_file.write_text("{")
     write_bytes(tmp_path / "r.json", b"{}")
     assert not stale_file.exists() and (tmp_path / "r.json").read_bytes() == b"{}"
+
+
+def test_a_mount_point_is_filled_in_place(tmp_path, monkeypatch):
+    """A mount point (a container's volume) cannot be renamed over: it is filled in place, its
+    temporary directory inside it; --force removes its previous contents once the new ones are
+    complete, and a failed run leaves them."""
+    import os
+    from pathlib import Path
+
+    from kinograph.errors import InputError
+    from kinograph.io.atomic import output_dir
+
+    vol = tmp_path / "vol"
+    vol.mkdir()
+    real = os.path.ismount
+    monkeypatch.setattr(os.path, "ismount", lambda p: Path(p) == vol or real(p))
+    seen = []
+    with output_dir(vol) as d:
+        seen.append(d.parent)
+        (d / "graph.json").write_text("1")
+    assert seen == [vol] and sorted(p.name for p in vol.iterdir()) == ["graph.json"]
+    (vol / "notes.txt").write_text("old")
+    with pytest.raises(InputError, match="not empty"):
+        with output_dir(vol):
+            pass
+    with pytest.raises(RuntimeError):
+        with output_dir(vol, force=True) as d:
+            (d / "graph.json").write_text("2")
+            raise RuntimeError("killed half-way")
+    assert sorted(p.name for p in vol.iterdir()) == ["graph.json", "notes.txt"]
+    with output_dir(vol, force=True) as d:
+        (d / "model.urdf").write_text("<robot/>")
+    assert sorted(p.name for p in vol.iterdir()) == ["model.urdf"]

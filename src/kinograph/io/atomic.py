@@ -114,8 +114,10 @@ def write_bytes(path: str | os.PathLike, data: bytes) -> None:
 def check_replaceable(out: str | os.PathLike, force: bool = False) -> bool:
     """Raise InputError unless :func:`output_dir` may write ``out``: not a file, empty unless
     ``force``, not the root, and not the current directory (or one holding it) unless empty.
-    Returns whether ``out`` is (or holds) the current directory, which is then filled in place:
-    renaming it away would leave the shell in a deleted directory."""
+    Returns whether ``out`` is filled in place rather than replaced by a rename: the current
+    directory (or one holding it) — renaming it away would leave the shell in a deleted
+    directory — and a mount point (a container's volume, ``-v $PWD/out:/out``), which cannot be
+    renamed at all."""
     from kinograph.errors import InputError
 
     shown = Path(out)
@@ -127,11 +129,11 @@ def check_replaceable(out: str | os.PathLike, force: bool = False) -> bool:
     if out.parent == out:
         raise InputError(f"{shown}: cannot replace the root directory")
     cwd = Path.cwd().resolve()
-    in_place = out == cwd or out in cwd.parents
-    if in_place and out.is_dir() and any(out.iterdir()):
+    here = out == cwd or out in cwd.parents
+    if here and out.is_dir() and any(out.iterdir()):
         raise InputError(f"{shown}: is (or contains) the current directory; --force would replace it under your "
                          f"shell (choose another output directory)")
-    return in_place
+    return here or (out.is_dir() and os.path.ismount(out))
 
 
 @contextlib.contextmanager
@@ -140,21 +142,32 @@ def output_dir(out: str | os.PathLike, force: bool = False) -> Iterator[Path]:
 
     ``out`` that exists and is non-empty is refused unless ``force``. On an exception the
     temporary directory is removed and ``out`` is left untouched. ``out`` may be relative (``.``);
-    the current directory (or one holding it) is filled in place when empty, never replaced.
+    the current directory (or one holding it) is filled in place when empty, never replaced; a
+    mount point is filled in place too, its temporary directory inside it (a rename across file
+    systems fails), and with ``force`` its previous contents are removed once the new ones are
+    complete.
     """
     shown = Path(out)
     out = shown.resolve()  # "." or "..": a real name for the temporary sibling and the rename
     in_place = check_replaceable(shown, force)
     _make_parent(shown)
-    sweep_stale(out)
+    where = out if in_place else out.parent  # the temporary directory on out's own file system
+    sweep_stale(where / out.name)
     try:
-        tmp = Path(tempfile.mkdtemp(prefix=_temp_prefix(out.name), suffix=".tmp", dir=out.parent))
+        tmp = Path(tempfile.mkdtemp(prefix=_temp_prefix(out.name), suffix=".tmp", dir=where))
     except OSError as e:
-        raise _unwritable(shown.parent, e) from None
+        raise _unwritable(shown if in_place else shown.parent, e) from None
     try:
         os.chmod(tmp, 0o755)  # mkdtemp makes 0700
         yield tmp
-        if in_place:  # empty: move the results in, one atomic rename each, and drop the temporary directory
+        if in_place:  # move the results in, one atomic rename each, and drop the temporary directory
+            for entry in list(out.iterdir()):  # (only a forced mount point still holds anything)
+                if entry == tmp or (entry.name.startswith(f".{out.name}.") and entry.name.endswith(".tmp")):
+                    continue  # ours, or another run's in progress
+                if entry.is_dir() and not entry.is_symlink():
+                    shutil.rmtree(entry)
+                else:
+                    entry.unlink()
             for entry in sorted(tmp.iterdir()):
                 os.replace(entry, out / entry.name)
             tmp.rmdir()
