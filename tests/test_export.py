@@ -66,7 +66,7 @@ def test_urdf_round_trip(tmp_path):
     assert joints == {"background__lid": "revolute", "lid__slider": "prismatic"}
     for j in root.findall("joint"):
         lim = j.find("limit")
-        assert float(lim.get("lower")) <= float(lim.get("upper"))
+        assert float(lim.get("lower")) <= 0.0 <= float(lim.get("upper"))  # the zero configuration is inside
         assert abs(np.linalg.norm([float(x) for x in j.find("axis").get("xyz").split()]) - 1) < 1e-6
     med, mx, rot = replay_error(urdf, graph, tracks)
     # 2 mm / 0.01 rad of noise per pose: q(t) is estimated from noisy relative poses, and the
@@ -113,3 +113,15 @@ def test_replay_parts_seen_at_different_times(tmp_path):
     write_urdf(tmp_path / "m.urdf", graph)
     med, mx, rot = replay_error(tmp_path / "m.urdf", graph, tracks)
     assert np.isfinite(med) and mx < 1e-3 and rot < 1e-3, (med, mx, rot)
+
+
+def test_urdf_limits_hold_the_zero_configuration(tmp_path):
+    """The range spans the inlier frames; when the first frames were outliers it can start past 0,
+    but the URDF's zero configuration (the first frame's pose) must lie within its limits."""
+    from kinograph.types import Joint, KinematicGraph
+
+    q = np.linspace(0.0, 0.4, 30)
+    j = Joint("world", "door", "revolute", np.array([0, 1.0, 0]), np.zeros(3), (0.0655, 0.4027), q, {}, {}, "vision", {})
+    write_urdf(tmp_path / "m.urdf", KinematicGraph(["world", "door"], [j], "camera0"))
+    lim = ET.parse(tmp_path / "m.urdf").getroot().find("joint").find("limit")
+    assert (float(lim.get("lower")), float(lim.get("upper"))) == (0.0, 0.4027)

@@ -293,3 +293,12 @@ def test_a_joint_tracked_in_few_frames_is_flagged():
     lines = coverage_lines(KinematicGraph(["world", "part1"], [spin], "camera0"))
     assert lines == ["world → part1: 43 of 100 frames lie beyond its range 0.0° … 222.0° (they reach 0.0° … 390.0°): the "
                      "fit took them for outliers, so the range and the URDF limits may end short of the motion"]
+
+
+def test_a_poor_urdf_replay_is_flagged():
+    from kinograph.cli.learn import replay_warnings
+
+    lines = replay_warnings({"parts": {"part1": {"position_median_m": 0.1246}, "part2": {"position_median_m": 0.003}}})
+    assert lines == ["part1: the model reproduces its perceived motion poorly (URDF replay median 125 mm): its joint "
+                     "type, axis or range may be wrong — see the overlay"]
+    assert replay_warnings({"parts": {}}) == []

@@ -123,6 +123,18 @@ def _article(object: str) -> str:
     return ("an " if name[:1].lower() in "aeiou" else "a ") + name
 
 
+POOR_REPLAY = 0.025  # metres: a part whose URDF replay is further off than this (median) is flagged
+
+
+def replay_warnings(replay: dict, limit: float = POOR_REPLAY) -> list[str]:
+    """One line per part the exported model reproduces poorly: its median replay error is above
+    ``limit`` (a few mm is usual; several cm means a wrong type or axis, or a pose track that
+    slipped)."""
+    return [f"{part}: the model reproduces its perceived motion poorly (URDF replay median "
+            f"{1000 * r['position_median_m']:.0f} mm): its joint type, axis or range may be wrong — see the overlay"
+            for part, r in replay["parts"].items() if r["position_median_m"] > limit]
+
+
 def replay_line(replay: dict, against: str = "perceived poses") -> str:
     """The URDF replay error in one line: over the moving parts, and per part when several."""
     if not replay["parts"]:
@@ -188,6 +200,8 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
         write_urdf(tmp / "model.urdf", graph, name=demo_path.resolve().name, labels=labels)
         replay = replay_summary(tmp / "model.urdf", graph, result.perception.tracks(), labels)
         extra["urdf_replay_error"] = replay
+        poor = replay_warnings(replay)
+        extra["coverage_warnings"] = coverage + poor
         write_graph_json(tmp / "graph.json", graph, extra)
         write_bytes(tmp / "overlay.png", overlay_png(demo, result.perception, graph))
     if not quiet:
@@ -207,6 +221,8 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
             for line in report:
                 console.print(f"  {line}", markup=False)
         console.print(replay_line(replay), markup=False)
+        for line in poor:
+            console.print(line, markup=False)
         console.print(f"wrote {out}/graph.json, {out}/model.urdf, {out}/overlay.png")
     return demo, result
 

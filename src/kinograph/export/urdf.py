@@ -81,7 +81,10 @@ def graph_to_urdf(graph: KinematicGraph, name: str = "kinograph_object", labels:
         lines.append(f'    <origin xyz="{fixed_point(xyz[0])} {fixed_point(xyz[1])} {fixed_point(xyz[2])}" rpy="0 0 0"/>')
         if kind != "fixed":
             a = np.asarray(j.axis, float)
-            lo, hi = float(j.range[0]), float(j.range[1])
+            # the URDF's zero configuration is the first frame's pose: the limits always hold it
+            # (the range spans the inlier frames, which need not include the first: a simulator
+            # would otherwise start in a limit violation)
+            lo, hi = min(float(j.range[0]), 0.0), max(float(j.range[1]), 0.0)
             lines.append(f'    <axis xyz="{fixed_point(a[0], 9)} {fixed_point(a[1], 9)} {fixed_point(a[2], 9)}"/>')
             lines.append(f'    <limit lower="{fixed_point(lo)}" upper="{fixed_point(hi)}" effort="10" velocity="1"/>')
         lines.append("  </joint>")
