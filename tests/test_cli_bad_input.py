@@ -428,3 +428,16 @@ def test_help_and_no_arguments_still_print_the_help(cli):
     for args in (["--help"], ["learn", "--help"], []):
         code, out, err = cli(args)
         assert code in (0, None) and "Usage" in out + err and "Traceback" not in err, (args, err)
+
+
+
+@pytest.mark.parametrize("preview, needle", [
+    ("{out}/rgb/000003.png", "inside --out"),      # overwrote a frame of the demo it had just written
+    ("{tmp}/sheet.jpg", "give a .png path"),         # a PNG under a .jpg name
+])
+def test_simulate_preview_is_a_png_outside_the_demo(preview, needle, tmp_path, cli):
+    out = tmp_path / "demo"
+    code, _, err = cli(["simulate", "door", "--out", str(out), "--width", "64", "--height", "48", "--frames", "3",
+                        "--preview", preview.format(out=out, tmp=tmp_path)])
+    one_line(code, err, "--preview", needle)
+    assert not out.exists()

@@ -73,6 +73,12 @@ def simulate(
         raise InputError(f"{model}: is a directory, expected a built-in object name or an MJCF .xml / URDF .urdf file")
     check_output_dir(out, force, inputs=[model])
     check_output_file(preview, "--preview")
+    if preview is not None:
+        if preview.suffix.lower() != ".png":
+            raise InputError(f"--preview {preview}: the contact sheet is a PNG image: give a .png path")
+        if out.resolve() in preview.resolve().parents:
+            raise InputError(f"--preview {preview}: inside --out {out}, which holds the demo (a frame or its files "
+                             f"would be overwritten): write it beside the demo")
     res = _simulate(object, out, seed=seed, frames=frames, width=width, height=height, fps=fps, force=force,
                     preview=preview, **knobs)
     typer.echo(f"{res.path}: {res.n_frames} frames, {res.n_parts} part(s), {res.total_s:.1f} s")
