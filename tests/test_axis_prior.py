@@ -166,6 +166,8 @@ def test_cli_up_option(cli):
     d = __import__("json").loads(out)[0]
     assert d["axis_variant"] == "parallel" and abs(abs(d["axis"][2]) - 1.0) < 1e-9
     code, _, err = cli(["fit", "--up", "0,0", str(door)])
+    assert code == 2 and "--up: expected three numbers X,Y,Z" in err
+    code, _, err = cli(["fit", "--up", "0,0,0", str(door)])
     assert code == 2 and "--up: expected a non-zero vector" in err
 
 

@@ -39,9 +39,9 @@ def afile(tmp_path):
     return f
 
 
-def one_line(code, err, *needles):
-    """Exit 2, exactly one stderr line starting with 'kinograph: ', containing every needle."""
-    assert code == 2, err
+def one_line(code, err, *needles, status=2):
+    """Exit ``status`` (2: bad input), exactly one stderr line starting with 'kinograph: ', containing every needle."""
+    assert code == status, err
     assert "Traceback" not in err, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("kinograph: "), err
@@ -313,11 +313,12 @@ def test_tags_on_an_untagged_demo(tmp_path, cli):
     one_line(code, err, f"{d}: no AprilTag on any part")
 
 
-def test_perceive_no_part_exits_2_like_learn(tiny, tmp_path, cli):
+def test_perceive_no_part_exits_3_like_learn(tiny, tmp_path, cli):
+    """Valid input in which nothing moves: exit 3 (bad input is 2), so scripts can tell them apart."""
     code, _, learn_err = cli(["learn", str(tiny), "--out", str(tmp_path / "l")])
-    learn_line = one_line(code, learn_err, "no moving part found")
+    learn_line = one_line(code, learn_err, "no moving part found", status=3)
     code, _, err = cli(["perceive", str(tiny), "--no-progress", "--out", str(tmp_path / "p")])
-    assert one_line(code, err, "no moving part found") == learn_line
+    assert one_line(code, err, "no moving part found", status=3) == learn_line
     assert not (tmp_path / "p").exists() and not (tmp_path / "l").exists()
 
 

@@ -115,7 +115,7 @@ def test_learn_up_option(door, tmp_path, cli):
     g = json.loads((tmp_path / "free" / "graph.json").read_text())
     assert g["up"] is None and all(j["params"]["axis_variant"] == "free" for j in g["joints"])
     code, _, err = cli(["learn", str(door.path), "--out", str(tmp_path / "bad"), "--up", "1,2"])
-    assert code == 2 and "--up: expected a non-zero vector" in err and "Traceback" not in err
+    assert code == 2 and "--up: expected three numbers X,Y,Z" in err and "Traceback" not in err
 
 
 def test_learn_vision_only_and_explicit_caption(door, tmp_path, cli):
@@ -187,7 +187,7 @@ def test_object_that_never_moves(door, tmp_path, cli):
             for f in sorted((out / sub).glob("*.png"))[1:]:
                 shutil.copyfile(first, f)  # every frame is the first one: nothing moves
     code, _, err = cli(["learn", str(out), "--out", str(tmp_path / "o")])
-    assert code == 2 and "no moving part found" in err and "never moves" in err
+    assert code == 3 and "no moving part found" in err and "never moves" in err
     # the API raises a KinographError subclass that benchmarks can count as "nothing found"
     from kinograph.errors import NoPartsError
     from kinograph.io.demo import Demo

@@ -11,14 +11,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Callable
 
-from kinograph.errors import KinographError, NoPartsError
+from kinograph.errors import KinographError
 from kinograph.fusion import FusionConfig, FusionResult, fuse
 from kinograph.io.demo import Demo
 from kinograph.kinematics import Selection, fit_pairs
 from kinograph.language import Mention, ground_caption, make_grounder
 from kinograph.types import KinematicGraph
 from kinograph.vision import Perception, VisionConfig, perceive
-from kinograph.vision.pipeline import why_no_parts
+from kinograph.vision.pipeline import no_parts_error
 
 LANGUAGE_MODES = ("none", "dictionary", "hard", "soft")
 
@@ -51,7 +51,7 @@ def check_options(options: LearnOptions) -> None:
 
     if options.language not in LANGUAGE_MODES:
         raise KinographError(f"--language: expected one of {', '.join(LANGUAGE_MODES)}, got {options.language!r}")
-    if options.language in ("hard", "soft") and options.backend not in BACKENDS:
+    if options.backend not in BACKENDS:  # (also when the language mode does not use it: a typo is a typo)
         raise KinographError(f"--backend: expected one of {', '.join(BACKENDS)}, got {options.backend!r}")
 
 
@@ -66,7 +66,7 @@ def learn(
     check_options(options)                                                         # before the long vision step
     perception = perception or perceive(demo, options.vision, progress)             # D_v
     if perception.n_parts == 0:
-        raise NoPartsError(f"{demo.path}: no moving part found: {why_no_parts(perception, options.vision)}")
+        raise no_parts_error(demo.path, perception, options.vision)
     tracks = perception.tracks()                                                      # world + parts
     config = scene_fusion_config(options.fusion, perception)                          # + the vertical
     selections = fit_pairs(tracks, config.fit)                                        # θ̂, BIC per model

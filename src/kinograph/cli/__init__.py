@@ -1,7 +1,8 @@
 """The ``kinograph`` command. Each stage registers its commands from its own module here.
 
 Errors: any :class:`kinograph.errors.KinographError` becomes one line on stderr and exit 2 (so does an
-``OSError`` the checks in :mod:`kinograph.cli.checks` did not foresee, named by its file).
+``OSError`` the checks in :mod:`kinograph.cli.checks` did not foresee, named by its file, and a
+usage error); :class:`kinograph.errors.NoPartsError` (valid input in which nothing moves) exits 3.
 """
 
 from __future__ import annotations
@@ -85,7 +86,7 @@ def main(argv: list[str] | None = None) -> None:
 
 
 def _run(argv: list[str] | None) -> None:
-    from kinograph.errors import KinographError
+    from kinograph.errors import KinographError, NoPartsError
 
     try:
         # not standalone: click's usage errors come here (one line below, not a 5-line panel), and
@@ -98,6 +99,9 @@ def _run(argv: list[str] | None) -> None:
     except Terminated:
         print("kinograph: terminated (SIGTERM); outputs in progress were removed, earlier ones kept", file=sys.stderr)
         sys.exit(128 + signal.SIGTERM)
+    except NoPartsError as err:  # the input was fine, but nothing in it moves: 3, so scripts can tell
+        print(f"kinograph: {err}", file=sys.stderr)
+        sys.exit(3)
     except KinographError as err:
         print(f"kinograph: {err}", file=sys.stderr)
         sys.exit(2)

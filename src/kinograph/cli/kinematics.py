@@ -48,7 +48,11 @@ def parse_up(value: str | None) -> tuple[float, float, float] | None:
         v = np.array([float(x) for x in value.split(",")])
     except ValueError:
         raise InputError(f"--up: expected three numbers X,Y,Z, got {value!r}") from None
-    if v.shape != (3,) or not np.all(np.isfinite(v)) or np.linalg.norm(v) < 1e-9:
+    if v.shape != (3,):
+        raise InputError(f"--up: expected three numbers X,Y,Z, got {value!r}")
+    if not np.all(np.isfinite(v)):
+        raise InputError(f"--up: every component must be a finite number, got {value!r}")
+    if np.linalg.norm(v) < 1e-9:
         raise InputError(f"--up: expected a non-zero vector X,Y,Z, got {value!r}")
     return tuple(float(x) for x in v / np.linalg.norm(v))
 

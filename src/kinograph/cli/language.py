@@ -44,6 +44,11 @@ def ground(
         raise InputError("ground: give either a CAPTION or --file F (not both, not neither)")
     check_finite(margin, "--margin", low=0.0)
     check_finite(temperature, "--temperature", low=0.0, low_open=True)
+    if grounder == "dictionary" and (margin is not None or temperature is not None):
+        raise InputError(f"{'--margin' if margin is not None else '--temperature'}: the dictionary grounder has none "
+                         f"(it applies to --grounder hard or soft)")
+    if grounder == "hard" and temperature is not None:
+        raise InputError("--temperature: the hard grounder has none (it applies to --grounder soft)")
     items = _read_captions(file) if file is not None else [(0, caption or "")]
     g = make_grounder(grounder, backend, margin, temperature)
     results = []

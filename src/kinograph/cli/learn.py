@@ -230,8 +230,8 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
 @app.command()
 def learn(
     demo: Path = typer.Argument(..., help="Demonstration directory (rgb/, depth/, camera.json, optional captions.txt)."),
-    caption: Optional[str] = typer.Option(None, "--caption", help="Narration of the motion (default: first line of DEMO/captions.txt)."),
-    captions_file: Optional[Path] = typer.Option(None, "--captions-file", help="Read the narration from the first line of this file."),
+    caption: Optional[str] = typer.Option(None, "--caption", help="Narration of the motion (default: the first non-blank line of DEMO/captions.txt)."),
+    captions_file: Optional[Path] = typer.Option(None, "--captions-file", help="Read the narration from the first non-blank line of this file."),
     language: str = typer.Option("hard", "--language", help=LANGUAGE_HELP),
     backend: str = typer.Option("glove", "--backend", help="Word embeddings for hard/soft: glove or minilm (extra)."),
     out: Optional[Path] = typer.Option(None, "--out", help="Output directory (default: ./learned-<demo name>)."),
@@ -275,8 +275,8 @@ def demo(
     object: str = typer.Option("office_chair", "--object", help="Built-in object to render (see `kinograph simulate --help`)."),
     out: Path = typer.Option(Path("kinograph-demo"), "--out", help="Where the demo and the learned model go."),
     seed: Optional[int] = typer.Option(None, help=(
-        "Seed of the rendered scene (default: per object, one demo of the paper preset — office_chair_02, door_00, "
-        "drawer_00, …; see DEMO_SCENES in kinograph/cli/learn.py).")),
+        "Seed of the rendered scene (default: per object, the scene of one demo of `kinograph dataset --preset paper`: "
+        "door_00, drawer_00, monitor_00, …, office_chair_02 for the office chair).")),
     width: int = typer.Option(640, help="Image width."),
     height: int = typer.Option(480, help="Image height."),
     frames: Optional[int] = typer.Option(None, help="Number of frames (default: the object's natural motion)."),

@@ -72,10 +72,9 @@ def perceive(
     with ctx:
         p = run(d, cfg, progress=cb, stop=frames)
     if p.n_parts == 0:  # the same line and exit status as `kinograph learn` on this scene
-        from kinograph.errors import NoPartsError
-        from kinograph.vision.pipeline import why_no_parts
+        from kinograph.vision.pipeline import no_parts_error
 
-        raise NoPartsError(f"{d.path}: no moving part found: {why_no_parts(p, cfg)}")
+        raise no_parts_error(d.path, p, cfg)
     doc = perception_to_dict(p, with_tracks=True)
     doc["demo"] = str(demo)
     if out is not None:

@@ -1016,6 +1016,18 @@ def perceive(demo, config: VisionConfig = VisionConfig(), progress: Callable[[in
     return Perception(parts, background, bg, rejected, traj, clus, n, timings, stats, up)
 
 
+def no_parts_error(path, p: Perception, config: VisionConfig = VisionConfig()) -> Exception:
+    """The error for a demonstration in which vision found no part: an InputError when the input
+    is at fault (too few frames, depth outside the working range), else NoPartsError (valid input
+    in which nothing moves rigidly: exit 3 rather than 2 at the command line)."""
+    from kinograph.errors import InputError, NoPartsError
+
+    why = why_no_parts(p, config)
+    frac = p.stats.get("depth_in_range")
+    broken = p.n_frames < config.min_track_frames or (frac is not None and frac < 0.05)
+    return (InputError if broken else NoPartsError)(f"{path}: no moving part found: {why}")
+
+
 def why_no_parts(p: Perception, config: VisionConfig = VisionConfig()) -> str:
     """One line saying why ``p`` has no part: too few frames, depth outside the working range
     (wrong depth_scale?), no trackable texture, or what the clusters were rejected for."""
