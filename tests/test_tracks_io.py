@@ -154,3 +154,21 @@ def test_track_in_millimetres_is_refused(tmp_path):
     with pytest.raises(InputError, match=r"drawer_mm\.log: positions span 300 m .*millimetres"):
         read_track(f)
     assert len(read_track(f, max_span=None)) == 40
+
+
+@pytest.mark.parametrize("name, text, message", [
+    ("dup.csv", "x,y,z,x\n0,0,0,1\n1,1,1,1\n2,2,2,2\n", "dup.csv:1: CSV header names column(s) x twice"),
+    ("j1.json", '{"positions": "abc"}', "j1.json: 'positions' must be a list of [x, y, z] rows, got str"),
+    ("j2.json", '{"positions": [[0,0,0],[1,1,1],[2,2,2]], "orientations": [[0,0,0,1]]}',
+     "j2.json: 'orientations' has 1 rows but 'positions' 3"),
+    ("j4.json", '{"positions": [[0,0,0],[1,1,1],[2,2,2],[3,3,3]], "timestamps": [0,1,1,2]}',
+     "j4.json: row 2: time 1 s is not after"),   # a JSON row, not a line: the whole file may be one line
+])
+def test_more_track_file_mistakes_are_named(tmp_path, name, text, message):
+    from kinograph.errors import InputError
+    from kinograph.io.tracks import read_track
+
+    (tmp_path / name).write_text(text)
+    with pytest.raises(InputError) as e:
+        read_track(tmp_path / name)
+    assert message in str(e.value)

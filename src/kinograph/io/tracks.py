@@ -96,6 +96,9 @@ def _parse_csv(path: Path, text: str):
             continue
         if header is None:
             header = [c.strip().lower() for c in rec]
+            twice = sorted({c for c in header if c and header.count(c) > 1})
+            if twice:
+                raise InputError(f"{path}:{lineno}: CSV header names column(s) {', '.join(twice)} twice")
             missing = [c for c in ("x", "y", "z") if c not in header]
             if missing:
                 raise InputError(f"{path}:{lineno}: CSV header lacks column(s) {', '.join(missing)}")
@@ -131,8 +134,12 @@ def _parse_json(path: Path, text: str):
         pos = data["positions"]
         ori = data.get("orientations")
         ts = data.get("timestamps")
-        if not isinstance(pos, list) or (ori is not None and (not isinstance(ori, list) or len(ori) != len(pos))):
-            raise InputError(f"{path}: 'positions' and 'orientations' must be lists of the same length")
+        if not isinstance(pos, list):
+            raise InputError(f"{path}: 'positions' must be a list of [x, y, z] rows, got {type(pos).__name__}")
+        if ori is not None and not isinstance(ori, list):
+            raise InputError(f"{path}: 'orientations' must be a list of [qx, qy, qz, qw] rows or null, got {type(ori).__name__}")
+        if ori is not None and len(ori) != len(pos):
+            raise InputError(f"{path}: 'orientations' has {len(ori)} rows but 'positions' {len(pos)}")
         rows = []
         for i, p in enumerate(pos):
             row = list(p) if isinstance(p, list) else [p]
@@ -158,7 +165,7 @@ def _parse_json(path: Path, text: str):
         if not isinstance(ts, list) or len(ts) != len(rows):
             raise InputError(f"{path}: 'timestamps' must be a list as long as 'positions'")
         ts = _json_numbers(path, "'timestamps'", ts)
-    return rows, ts, list(range(1, len(rows) + 1))
+    return rows, ts, [f"row {i}" for i in range(len(rows))]  # where: a row, not a line of the file
 
 
 def _json_numbers(path: Path, what: str, values: list) -> list[float]:
@@ -175,6 +182,11 @@ def _json_numbers(path: Path, what: str, values: list) -> list[float]:
     return out
 
 
+def _at(path: Path, where) -> str:
+    """``FILE:LINE`` for text and CSV files, ``FILE: row I`` for JSON (one line may hold them all)."""
+    return f"{path}:{where}" if isinstance(where, int) else f"{path}: {where}"
+
+
 def _make_track(path: Path, rows, ts, lines, min_poses: int) -> PoseTrack:
     if len(rows) < min_poses:
         raise InputError(f"{path}: needs at least {min_poses} poses, got {len(rows)}")
@@ -185,7 +197,7 @@ def _make_track(path: Path, rows, ts, lines, min_poses: int) -> PoseTrack:
     bad = ~np.isfinite(A).all(axis=1)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise InputError(f"{path}:{lines[i]}: NaN or infinite value")
+        raise InputError(f"{_at(path, lines[i])}: NaN or infinite value")
     P = A[:, :3]
     Q = None
     if A.shape[1] == 7:
@@ -193,11 +205,11 @@ def _make_track(path: Path, rows, ts, lines, min_poses: int) -> PoseTrack:
         norms = np.linalg.norm(Q, axis=1)
         if (norms < 1e-9).any():
             i = int(np.flatnonzero(norms < 1e-9)[0])
-            raise InputError(f"{path}:{lines[i]}: zero quaternion")
+            raise InputError(f"{_at(path, lines[i])}: zero quaternion")
         off = np.abs(norms - 1.0) > 1e-3
         if off.any():
             warnings.warn(
-                f"{path}: {int(off.sum())} non-unit quaternion(s) normalised (first at line {lines[int(np.flatnonzero(off)[0])]})",
+                f"{path}: {int(off.sum())} non-unit quaternion(s) normalised (first at {'line ' if isinstance(lines[0], int) else ''}{lines[int(np.flatnonzero(off)[0])]})",
                 stacklevel=3,
             )
         Q = Q / norms[:, None]
@@ -211,7 +223,7 @@ def _make_track(path: Path, rows, ts, lines, min_poses: int) -> PoseTrack:
         back = np.flatnonzero(np.diff(T) <= 0)
         if len(back):
             i = int(back[0]) + 1
-            raise InputError(f"{path}:{lines[i]}: time {T[i]:g} s is not after the previous row's {T[i - 1]:g} s "
+            raise InputError(f"{_at(path, lines[i])}: time {T[i]:g} s is not after the previous row's {T[i - 1]:g} s "
                              f"(rows must be in time order, one per instant)")
     return PoseTrack(P, Q, T, None, name=path.stem, frame=str(path))
 
