@@ -295,3 +295,36 @@ def test_a_true_sentence_about_the_parent_does_not_undo_the_childs(seed):
         r = fuse(tr, caption, "dictionary", selections=sels)
         e = next(d for (a, b), d in r.edges.items() if {a, b} == {"base", "neck"})
         assert (e.type, e.group) == ("prismatic", "neck"), caption
+
+
+def _chair(recline_first: bool, n: int = 120, seed: int = 0):
+    """world -> seat (swivels 40 deg about y) -> backrest (reclines 20 deg about x, 0.4 m above
+    the seat's axis); one motion after the other. Both joints are revolute, so the types cannot
+    tell which noun is which part."""
+    from scipy.spatial.transform import Rotation as R
+
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, 1, n)
+    first, second = np.clip(3 * t - 0.2, 0, 1), np.clip(3 * t - 1.6, 0, 1)
+    recl, swiv = (first, second) if recline_first else (second, first)
+    Rs = R.from_rotvec(np.c_[np.zeros(n), swiv * np.radians(40), np.zeros(n)])
+    ps = np.tile([0.0, 0.3, 2.0], (n, 1))
+    Rb = Rs * R.from_rotvec(np.c_[recl * np.radians(20), np.zeros(n), np.zeros(n)])
+    pb = ps + Rs.apply(np.tile([0.0, -0.4, 0.15], (n, 1)))
+    noisy = lambda p, r: PoseTrack(p + rng.normal(0, 0.003, p.shape),  # noqa: E731
+                                   (r * R.from_rotvec(rng.normal(0, 0.01, (n, 3)))).as_quat())
+    return {"world": _static("world", n), "part1": noisy(ps, Rs), "part2": noisy(pb, Rb)}
+
+
+@pytest.mark.parametrize("recline_first", [True, False])
+def test_the_narrations_order_tells_two_revolute_parts_apart(recline_first):
+    """'seat' and 'backrest' both say revolute, so every assignment explains the evidence alike;
+    the part named first is the one that moved first (the built-in demo labelled its seat link
+    'backrest')."""
+    tr = _chair(recline_first)
+    cap = ("The backrest reclines. Then the seat rotates." if recline_first
+           else "The seat rotates. Then the backrest reclines.")
+    r = fuse(tr, cap, "dictionary")
+    assert r.assignment == {"seat": "part1", "backrest": "part2"}, (cap, r.assignment)
+    assert {(j.parent, j.child, j.type) for j in r.graph.joints} == {("world", "part1", "revolute"),
+                                                                     ("part1", "part2", "revolute")}

@@ -40,7 +40,10 @@ Given the part tracks (vision, D_v) and the caption's Mentions (language, D_l):
    arc of huge radius: its lingual term is the prismatic one, so a verb read as a rotation ("drag"
    in GloVe) cannot bend a straight push into a revolute joint — vision decides between them.
 4. Among those, the assignment with the lowest total combined BIC over its minimum spanning tree
-   (cost BIC/2 ≈ −log p) wins; :func:`kinograph.kinematics.spanning_tree` builds the graph.
+   (cost BIC/2 ≈ −log p) wins; assignments within ``order_tolerance`` (2 BIC) of it, which the
+   evidence cannot tell apart ("seat" and "backrest" both say revolute), are ranked by how well
+   the caption's order of parts matches the order in which they moved (:func:`motion_midpoint`);
+   :func:`kinograph.kinematics.spanning_tree` builds the graph from that tree's edges.
 
 With no motion verb (no mentions) every cost equals the vision-only cost, so the result is the
 vision-only graph of :func:`kinograph.kinematics.select_structure`.
@@ -54,6 +57,7 @@ from itertools import permutations
 from typing import Any
 
 import networkx as nx
+import numpy as np
 
 from kinograph.errors import InputError, KinographError
 from kinograph.kinematics import FitConfig, Selection, fit_pairs, spanning_tree
@@ -68,7 +72,9 @@ class FusionConfig:
     """fit: model-fitting settings. p_floor: smallest lingual likelihood used (see module doc).
     background: names of the static part (never a mention target; the vision pipeline and ground
     truth call it ``world``). max_assignments: refuse
-    alignment problems larger than this. min_revolute_sweep (rad): a revolute fit that sweeps
+    alignment problems larger than this. order_tolerance: assignments whose total BICs are this close
+    (the evidence cannot tell them apart) are ranked by how well the caption's order of parts
+    matches the order in which they moved. min_revolute_sweep (rad): a revolute fit that sweeps
     less than this is a straight line seen as an arc of huge radius — vision cannot tell it from
     a translation, so the caption may not choose it over prismatic (its lingual term is the
     prismatic one; "drag the chair" read as a rotation cannot bend a straight path)."""
@@ -78,6 +84,7 @@ class FusionConfig:
     min_revolute_sweep: float = math.radians(3.0)
     background: tuple[str, ...] = ("world", "background")
     max_assignments: int = 200_000
+    order_tolerance: float = 2.0  # BIC: assignments this close are told apart by the narration's order
 
 
 @dataclass(frozen=True)
@@ -241,18 +248,19 @@ def _score_edge(sel: Selection, cands: list[NounGroup], min_sweep: float = 0.0) 
 
 
 def _tree_with_child_groups(parts: list[str], sels: dict[tuple[str, str], Selection], ass: dict[str, NounGroup],
-                            config: FusionConfig, rounds: int = 3):
+                            config: FusionConfig, rounds: int = 4):
     """Score every pair under one assignment and take the minimum spanning tree. A caption's verb
     describes how its part moves relative to its parent ("the base rotates. The neck slides": the
     base to the world, the neck to the base), so a tree edge between two named parts is scored,
-    once the tree says which is the child, with the child's group; the tree is rebuilt until it no
-    longer changes (at most ``rounds`` times). Before that, and for edges off the tree, the group
-    that explains the pair better stands in. Returns ({pair: (bic, group, n_lingual, type)},
-    total BIC of the tree)."""
+    once a tree says which is the child, with the child's group. Starting from the tree in which
+    every such edge takes the group that explains it better, each tree is rescored with its own
+    children and the minimum spanning tree of those scores is the next candidate, until one
+    repeats (at most ``rounds`` trees); the candidate with the lowest total under its own scores
+    wins (two trees can each prefer the other). Returns ({pair: (bic, group, n_lingual, type)},
+    total BIC of the tree, {pair: child} of the tree)."""
     root = next((p for p in config.background if p in parts), parts[0])
-    child: dict[tuple[str, str], str] = {}
-    tree: set[frozenset] | None = None
-    for _ in range(rounds):
+
+    def score(child: dict[tuple[str, str], str]):
         G = nx.Graph()
         G.add_nodes_from(parts)
         scored = {}
@@ -267,18 +275,91 @@ def _tree_with_child_groups(parts: list[str], sels: dict[tuple[str, str], Select
             t = min(bic, key=bic.get)
             scored[(a, b)] = (bic, g, nl, t)
             G.add_edge(a, b, weight=bic[t] / 2.0)
-        T = nx.minimum_spanning_tree(G, weight="weight")
-        edges = {frozenset(e) for e in T.edges()}
-        if edges == tree:
-            break
-        tree = edges
-        child = {}
+        return scored, nx.minimum_spanning_tree(G, weight="weight")
+
+    def children(T) -> dict[tuple[str, str], str]:
+        child: dict[tuple[str, str], str] = {}
         for comp in nx.connected_components(T):
             r = root if root in comp else min(comp, key=parts.index)
             for p, c in nx.bfs_edges(T, r):
                 child[(p, c)] = child[(c, p)] = c
-    total = sum(2.0 * d["weight"] for _, _, d in T.edges(data=True))
-    return scored, total
+        return child
+
+    def total(scored, T) -> float:
+        return sum(2.0 * scored[(a, b) if (a, b) in scored else (b, a)][0][scored[(a, b) if (a, b) in scored else (b, a)][3]]
+                   / 2.0 for a, b in T.edges())
+
+    _, T = score({})
+    seen: list[frozenset] = []
+    best = None
+    for _ in range(rounds):
+        key = frozenset(frozenset(e) for e in T.edges())
+        if key in seen:
+            break
+        seen.append(key)
+        child = children(T)
+        scored, nxt = score(child)  # T judged with its own children
+        own = total(scored, T)
+        if best is None or own < best[0] - 1e-9:
+            best = (own, scored, child)
+        T = nxt
+    assert best is not None
+    return best[1], best[0], best[2]
+
+
+def motion_midpoint(rel: PoseTrack, window: int = 9) -> float | None:
+    """The frame index at which a relative track has covered half of its motion. Its
+    displacement and its rotation angle from the start are smoothed by a running median of
+    ``window`` frames, and each counts only where its range (95th minus 5th percentile) is well
+    above pose noise: 2 cm / 5°, and three times the frame-to-frame noise of the raw signal (a
+    swivel about a part's own centre moves its position by noise alone; a 4° orientation jitter
+    is no rotation). None when neither counts, or the track is seen in under 3 frames."""
+    from scipy.ndimage import median_filter
+
+    from kinograph.kinematics import se3
+
+    idx = np.flatnonzero(rel.valid)
+    if len(idx) < 3:
+        return None
+    w = min(window, len(idx))
+    signals = [(np.linalg.norm(rel.positions[idx] - rel.positions[idx[0]], axis=1), 0.02)]
+    if rel.orientations is not None:
+        q = rel.orientations[idx]
+        signals.append((se3.quat_angle(q, np.broadcast_to(q[0], q.shape)), math.radians(5.0)))
+    s = np.zeros(len(idx))
+    for raw, least in signals:
+        noise = 1.4826 * float(np.median(np.abs(np.diff(raw)))) / math.sqrt(2.0)
+        x = median_filter(raw, size=w, mode="nearest")
+        x = x - np.percentile(x, 5)
+        top = float(np.percentile(x, 95))
+        if top >= max(least, 3.0 * noise):
+            s = np.maximum(s, x / top)
+    if not s.any():
+        return None
+    return float(idx[int(np.argmax(s >= 0.5))])
+
+
+def _narration_agreement(ass: dict[str, NounGroup], child: dict[tuple[str, str], str], order: dict[str, int],
+                         tracks: dict[str, PoseTrack], cache: dict) -> int:
+    """How far an assignment agrees with the caption's order: over pairs of named parts, +1 when
+    the one named first moved (relative to its parent in the tree) before the other, −1 when
+    after; parts whose motion time is unknown count 0."""
+    when = {}
+    for (a, b), c in child.items():
+        if c != b:
+            continue
+        if (a, b) not in cache:
+            cache[(a, b)] = motion_midpoint(tracks[b].relative_to(tracks[a]))
+        when[b] = cache[(a, b)]
+    named = [(order[g.key], when.get(p)) for p, g in ass.items()]
+    score = 0
+    for i in range(len(named)):
+        for j in range(i + 1, len(named)):
+            (oi, ti), (oj, tj) = named[i], named[j]
+            if ti is None or tj is None or ti == tj or oi == oj:
+                continue
+            score += 1 if (oi < oj) == (ti < tj) else -1
+    return score
 
 
 def _assignments(groups: list[NounGroup], targets: list[str]):
@@ -330,11 +411,11 @@ def fuse(
     if not sels:
         raise InputError("no pair of parts is seen together in 3 or more frames")
 
-    best = None
     tried = 0
+    results = []
     for ass in _assignments(groups, targets):
         tried += 1
-        scored, total = _tree_with_child_groups(parts, sels, ass, config)
+        _, total, _ = _tree_with_child_groups(parts, sels, ass, config)
         # more groups than parts: an assignment that leaves an informative group out for an
         # uninformative one ("pulls the handle" 0.5/0.5 instead of "the door rotates") would
         # escape the caption — place as many informative groups as possible; then as many
@@ -342,10 +423,25 @@ def fuse(
         # tracks: "pushes the frame" before "the wheel rotates" — else the caption's choice
         # would follow vision's type and never correct it); then lowest BIC
         rank = (sum(g.informative for g in ass.values()), sum(g.patient for g in ass.values()))
-        if best is None or rank > best[3] or (rank == best[3] and total < best[0] - 1e-9):
-            best = (total, ass, scored, rank)
-    assert best is not None
-    total, ass, scored, _ = best
+        results.append((rank, total, ass))
+    top = max(r[0] for r in results)
+    pool = [r for r in results if r[0] == top]
+    lowest = min(r[1] for r in pool)
+    near = [r for r in pool if r[1] <= lowest + config.order_tolerance]
+    if len(near) > 1:
+        # the evidence cannot tell these apart (every type agrees, e.g. two revolute parts):
+        # the narration's order decides — the part named first is the one that moved first
+        order = {g.key: min(i for i, m in enumerate(mentions) if m in g.mentions) for g in groups}
+        onsets: dict[tuple[str, str], float | None] = {}
+        ranked = []
+        for rank, total, ass in near:
+            _, _, child = _tree_with_child_groups(parts, sels, ass, config)
+            ranked.append((-_narration_agreement(ass, child, order, tracks, onsets), total, ass))
+        ranked.sort(key=lambda r: (r[0], r[1]))
+        ass = ranked[0][2]
+    else:
+        ass = min(pool, key=lambda r: r[1])[2]
+    scored, total, child = _tree_with_child_groups(parts, sels, ass, config)
 
     edges: dict[tuple[str, str], tuple[Any, float, str]] = {}
     scores: dict[tuple[str, str], tuple[dict[str, float], dict[str, float]]] = {}
@@ -368,7 +464,10 @@ def fuse(
         scores[(a, b)] = (dict(bic), ll)
         details[(a, b)] = EdgeScore(a, b, dict(bic), vb, lingual, g.key if g else None, nl, t, vt, bic[t] / 2.0, ev)
 
-    graph = spanning_tree(parts, edges, tracks, frame, scores=scores, config=config.fit)
+    # the tree the scores were judged on (its edges only: the minimum spanning tree of these
+    # scores could be another tree, one whose own children would score it differently)
+    tree = {k: v for k, v in edges.items() if k in child}
+    graph = spanning_tree(parts, tree, tracks, frame, scores=scores, config=config.fit)
     joints = []
     for j in graph.joints:
         key = (j.parent, j.child) if (j.parent, j.child) in details else (j.child, j.parent)

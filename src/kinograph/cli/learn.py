@@ -223,6 +223,9 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
         console.print(replay_line(replay), markup=False)
         for line in poor:
             console.print(line, markup=False)
+        named = {p: n for p, n in extra["urdf_links"].items() if n != p}
+        if named:  # the table says part1, part2; the URDF's links are the caption's nouns
+            console.print("URDF links: " + ", ".join(f"{p} → {n}" for p, n in named.items()), markup=False)
         console.print(f"wrote {out}/graph.json, {out}/model.urdf, {out}/overlay.png")
     return demo, result
 
