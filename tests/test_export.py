@@ -125,3 +125,20 @@ def test_urdf_limits_hold_the_zero_configuration(tmp_path):
     write_urdf(tmp_path / "m.urdf", KinematicGraph(["world", "door"], [j], "camera0"))
     lim = ET.parse(tmp_path / "m.urdf").getroot().find("joint").find("limit")
     assert (float(lim.get("lower")), float(lim.get("upper"))) == (0.0, 0.4027)
+
+
+def test_overlay_shows_the_first_frame_with_the_most_parts_seen():
+    from types import SimpleNamespace
+
+    from kinograph.export.overlay import _free_spot, overlay_frame
+
+    def part(valid):
+        return SimpleNamespace(track=SimpleNamespace(valid=np.array(valid, bool)))
+
+    # a door first tracked in frame 3 (frame 0 would show none of its features)
+    p = SimpleNamespace(parts=[part([0, 0, 0, 1, 1, 1]), part([1, 1, 1, 1, 0, 0])])
+    assert overlay_frame(p) == 3
+    assert overlay_frame(SimpleNamespace(parts=[])) == 0
+    taken = []
+    assert _free_spot(taken, 10, 50, 80, 12, 240) == (10, 50)
+    assert _free_spot(taken, 20, 52, 80, 12, 240) == (20, 68)  # moved a line (12 + 4 px) down, below the first

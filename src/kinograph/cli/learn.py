@@ -203,7 +203,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
         poor = replay_warnings(replay)
         extra["coverage_warnings"] = coverage + poor
         write_graph_json(tmp / "graph.json", graph, extra)
-        write_bytes(tmp / "overlay.png", overlay_png(demo, result.perception, graph))
+        write_bytes(tmp / "overlay.png", overlay_png(demo, result.perception, graph, labels))
     if not quiet:
         t = Table(title=f"kinograph learn — {demo_path} ({result.perception.n_parts} moving part(s), {elapsed:.1f} s)")
         for c in ("parent", "child", "type", "axis", "origin", "range", "decided by", "axis held"):

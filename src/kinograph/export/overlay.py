@@ -1,4 +1,8 @@
-"""overlay.png: the first frame with each part's features in its colour and each joint axis drawn."""
+"""overlay.png: a frame with each part's features in its colour and each joint axis drawn.
+
+The frame is the first one in which the most parts are seen (frame 0 shows no feature of a part
+first tracked later); joint axes are drawn where they were at the first frame (camera0).
+"""
 
 from __future__ import annotations
 
@@ -15,12 +19,35 @@ def _project(camera, X: np.ndarray) -> tuple[int, int] | None:
     return int(round(uv[0])), int(round(uv[1]))
 
 
-def overlay_image(demo, perception, graph: KinematicGraph, axis_length: float = 0.25) -> np.ndarray:
+def overlay_frame(perception) -> int:
+    """The first frame in which the most parts are seen (0 when there is none)."""
+    if not perception.parts:
+        return 0
+    seen = np.sum([p.track.valid for p in perception.parts], axis=0)
+    return int(np.argmax(seen))
+
+
+def _free_spot(taken: list[tuple[int, int, int, int]], x: int, y: int, w: int, h: int, height: int) -> tuple[int, int]:
+    """(x, y) moved down, a line at a time, until the text box misses every box already drawn."""
+    for _ in range(20):
+        box = (x, y - h, x + w, y + 4)
+        if all(box[2] < b[0] or box[0] > b[2] or box[3] < b[1] or box[1] > b[3] for b in taken) or y + h + 4 > height:
+            break
+        y += h + 4
+    taken.append((x, y - h, x + w, y + 4))
+    return x, y
+
+
+def overlay_image(demo, perception, graph: KinematicGraph, axis_length: float = 0.25,
+                  labels: dict[str, str] | None = None) -> np.ndarray:
     """RGB image (H, W, 3). Revolute axes are drawn as a line through the axis point with a ring,
-    prismatic axes as an arrow from the joint origin in the direction of travel."""
+    prismatic axes as an arrow from the joint origin in the direction of travel; each is labelled
+    ``part (noun): type`` (``labels``: part -> the caption's noun), labels kept from overlapping."""
     from kinograph.vision.overlay import PALETTE, draw_frame
 
-    img = draw_frame(demo.read_frame(0).rgb, perception, 0)
+    index = overlay_frame(perception)
+    img = draw_frame(demo.read_frame(index).rgb, perception, index)
+    taken: list[tuple[int, int, int, int]] = []
     colour = {p.name: PALETTE[i % len(PALETTE)] for i, p in enumerate(perception.parts)}
     cam = demo.camera
     for j in graph.joints:
@@ -44,13 +71,17 @@ def overlay_image(demo, perception, graph: KinematicGraph, axis_length: float = 
                 cv2.arrowedLine(img, p0, p1, c, 2, cv2.LINE_AA, tipLength=0.2)
         anchor = _project(cam, o)
         if anchor:
-            cv2.putText(img, f"{j.child}: {j.type}", (anchor[0] + 8, anchor[1] - 8), cv2.FONT_HERSHEY_SIMPLEX,
-                        0.45, c, 1, cv2.LINE_AA)
+            noun = (labels or {}).get(j.child)
+            text = f"{j.child}{f' ({noun})' if noun else ''}: {j.type}"
+            (w, h), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1)
+            x, y = _free_spot(taken, anchor[0] + 8, anchor[1] - 8, w, h, img.shape[0])
+            cv2.putText(img, text, (x, y), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 3, cv2.LINE_AA)
+            cv2.putText(img, text, (x, y), cv2.FONT_HERSHEY_SIMPLEX, 0.45, c, 1, cv2.LINE_AA)
     return img
 
 
-def overlay_png(demo, perception, graph: KinematicGraph) -> bytes:
-    ok, buf = cv2.imencode(".png", cv2.cvtColor(overlay_image(demo, perception, graph), cv2.COLOR_RGB2BGR))
+def overlay_png(demo, perception, graph: KinematicGraph, labels: dict[str, str] | None = None) -> bytes:
+    ok, buf = cv2.imencode(".png", cv2.cvtColor(overlay_image(demo, perception, graph, labels=labels), cv2.COLOR_RGB2BGR))
     if not ok:
         raise RuntimeError("PNG encoding failed")
     return buf.tobytes()
