@@ -442,3 +442,17 @@ def test_simulate_preview_is_a_png_outside_the_demo(preview, needle, tmp_path, c
                         "--preview", preview.format(out=out, tmp=tmp_path)])
     one_line(code, err, "--preview", needle)
     assert not out.exists()
+
+
+def test_an_output_the_os_refuses_is_named_before_the_work(tmp_path, monkeypatch, cli):
+    """os.access says yes to root on a read-only mount or /proc: the write is probed up front
+    (a benchmark found out only after its evaluation)."""
+    import errno
+    import tempfile
+
+    def refuse(*a, **k):
+        raise OSError(errno.EROFS, "Read-only file system")
+
+    monkeypatch.setattr(tempfile, "TemporaryFile", refuse)
+    code, _, err = cli(["bench", "--preset", "mini", "--out", str(tmp_path / "b"), "--no-progress"])
+    one_line(code, err, f"{tmp_path}: cannot write here (Read-only file system)")

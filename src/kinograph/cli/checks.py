@@ -33,6 +33,19 @@ def _check_creatable(path: Path) -> None:
         raise InputError(f"{anc}: not a directory")
     if not os.access(anc, os.W_OK | os.X_OK):
         raise InputError(f"{anc}: not writable (permission denied)")
+    _probe_write(anc)
+
+
+def _probe_write(directory: Path) -> None:
+    """Create and remove a file in ``directory``: os.access answers yes to root on a read-only
+    mount or /proc, and a benchmark would only find out after all its work."""
+    import tempfile
+
+    try:
+        with tempfile.TemporaryFile(dir=directory):
+            pass
+    except OSError as e:
+        raise InputError(f"{directory}: cannot write here ({e.strerror or e.__class__.__name__})") from None
 
 
 def _within(inner: Path, outer: Path) -> bool:
@@ -69,6 +82,8 @@ def check_output_dir(out: Path, force: bool = False, inputs: Iterable[Path | Non
             raise InputError(f"{r_out.parent}: not writable (permission denied)")
         if not replaced and not os.access(out, os.W_OK | os.X_OK):
             raise InputError(f"{out}: not writable (permission denied)")
+        if not replaced:
+            _probe_write(out)
 
 
 def check_output_file(path: Path | None, option: str) -> None:
