@@ -333,3 +333,13 @@ def test_small_clauses_and_verbs_tagged_as_nouns(caption, expected):
     from kinograph.language.parsing import parse_caption
 
     assert [(v.noun, v.verb) for v in parse_caption(caption)] == expected
+
+
+def test_the_whole_object_is_no_part():
+    """The simulator's caption for a model file starts 'A person moves the object.': 'object'
+    named a part, and learn reported that the caption named more parts than vision found."""
+    from kinograph.language.parsing import parse_caption
+
+    got = parse_caption("A person moves the object. The lid rotates about its hinge and back.")
+    assert [(v.noun, v.verb) for v in got] == [("lid", "rotate")]
+    assert [(v.noun, v.verb) for v in parse_caption("A person moves the model and the lid rotates.")] == [("lid", "rotate")]

@@ -48,6 +48,9 @@ _RESULT_WORDS = {
     "upward", "upwards", "downward", "downwards", "inward", "outward",
 }
 
+# nouns for the whole object, not one of its parts: "a person moves the object" names no part
+_WHOLE_OBJECT = {"object", "objects", "thing", "things", "item", "items", "mechanism", "model"}
+
 _nlp_lock = threading.Lock()
 _nlp: Any = None
 
@@ -426,6 +429,10 @@ def _extract(doc: Any) -> list[VerbNoun]:
             continue
         targets, patient = an.targets_and_role(t)
         sent = an.sent_of.get(t.i, 0)
+        whole = [n for n in targets if n.text.lower() in _WHOLE_OBJECT]
+        if whole and len(whole) == len(targets):
+            continue  # "moves the object": about the whole object, no part's motion
+        targets = [n for n in targets if n.text.lower() not in _WHOLE_OBJECT]
         if not targets:
             if verb in an.wl.motion_verbs and (t.i, -1) not in seen:
                 seen.add((t.i, -1))
