@@ -314,6 +314,8 @@ def test_all_caps_and_title_case_captions_parse_like_sentence_case(caption):
     ("The door... rotates.", [("rotate", "door")]),
     ("The lid … opens.", [("open", "lid")]),
     ("The door rotates!! The drawer slides.", [("rotate", "door"), ("slide", "drawer")]),  # sentence ends kept
+    ("THE DOOR!!! ROTATES.", [("rotate", "door")]),
+    ("Pull it! the drawer slides.", [("pull", ""), ("slide", "drawer")]),  # one mark: a sentence end
 ])
 def test_emphasis_capitals_and_punctuation_runs(caption, expected):
     from kinograph.language.parsing import parse_caption, sentence_case

@@ -121,7 +121,7 @@ def sentence_case(text: str) -> str:
     OUT", "it ROTATES") is lower-cased (a name in capitals, "IKEA", is kept), and a run of
     ``!``/``?``/``...`` before a lower-case word ("The door!!! rotates.") is dropped: it ends no
     sentence, and the tagger would cut the sentence there."""
-    text = re.sub(r"\s*(?:[!?.]{2,}|…|[!?])\s+(?=[a-z])", " ", text)
+    text = _drop_runs(text)
     words = [w for w in re.findall(r"[A-Za-z]+", text) if len(w) > 1]
     if len(words) < 2:
         return text
@@ -129,8 +129,14 @@ def sentence_case(text: str) -> str:
     title = sum(w[0].isupper() for w in words) / len(words)
     if caps < 0.6 and title < 0.8:
         return re.sub(r"\b[A-Z]{2,}\b", lambda m: m.group(0).lower() if _emphasis(m.group(0)) else m.group(0), text)
-    low = text.lower()
+    low = _drop_runs(text.lower())  # ("THE DOOR!!! ROTATES.": only lower-cased is the run before a lower-case word)
     return re.sub(r"(^|[.!?]\s+)([a-z])", lambda m: m.group(1) + m.group(2).upper(), low)
+
+
+def _drop_runs(text: str) -> str:
+    """A run of ``!``/``?``/``.`` (two or more) or an ellipsis before a lower-case word is dropped:
+    it ends no sentence. A single mark is kept ("Pull it! the drawer slides." is two sentences)."""
+    return re.sub(r"\s*(?:[!?.]{2,}|…)\s+(?=[a-z])", " ", text)
 
 
 def _emphasis(word: str) -> bool:
