@@ -61,6 +61,7 @@ import numpy as np
 
 from kinograph.errors import InputError, KinographError
 from kinograph.kinematics import FitConfig, Selection, fit_pairs, spanning_tree
+from kinograph.kinematics.structure import rooted_edges
 from kinograph.language.grounders import Grounder, Mention
 from kinograph.types import KinematicGraph, PoseTrack
 
@@ -248,7 +249,7 @@ def _score_edge(sel: Selection, cands: list[NounGroup], min_sweep: float = 0.0) 
 
 
 def _tree_with_child_groups(parts: list[str], sels: dict[tuple[str, str], Selection], ass: dict[str, NounGroup],
-                            config: FusionConfig, rounds: int = 4):
+                            config: FusionConfig, cache: dict | None = None, rounds: int = 4):
     """Score every pair under one assignment and take the minimum spanning tree. A caption's verb
     describes how its part moves relative to its parent ("the base rotates. The neck slides": the
     base to the world, the neck to the base), so a tree edge between two named parts is scored,
@@ -256,9 +257,12 @@ def _tree_with_child_groups(parts: list[str], sels: dict[tuple[str, str], Select
     every such edge takes the group that explains it better, each tree is rescored with its own
     children and the minimum spanning tree of those scores is the next candidate, until one
     repeats (at most ``rounds`` trees); the candidate with the lowest total under its own scores
-    wins (two trees can each prefer the other). Returns ({pair: (bic, group, n_lingual, type)},
-    total BIC of the tree, {pair: child} of the tree)."""
-    root = next((p for p in config.background if p in parts), parts[0])
+    wins (two trees can each prefer the other). With no pair whose parts are both named, the
+    first tree is final. ``cache``: pair scores by (pair, groups), shared across assignments.
+    Returns ({pair: (bic, group, n_lingual, type)}, total BIC of the tree, {pair: child} of the
+    tree)."""
+    cache = {} if cache is None else cache
+    both = any(a in ass and b in ass for a, b in sels)
 
     def score(child: dict[tuple[str, str], str]):
         G = nx.Graph()
@@ -268,28 +272,31 @@ def _tree_with_child_groups(parts: list[str], sels: dict[tuple[str, str], Select
             ga, gb = ass.get(a), ass.get(b)
             c = child.get((a, b))
             if ga is not None and gb is not None and c is not None:
-                cands = [ga if c == a else gb]
+                cands = (ga if c == a else gb,)
             else:
-                cands = [g for g in (ga, gb) if g is not None]
-            bic, g, nl = _score_edge(sel, cands, config.min_revolute_sweep)
-            t = min(bic, key=bic.get)
-            scored[(a, b)] = (bic, g, nl, t)
+                cands = tuple(g for g in (ga, gb) if g is not None)
+            key = ((a, b), tuple(g.key for g in cands))
+            if key not in cache:
+                bic, g, nl = _score_edge(sel, list(cands), config.min_revolute_sweep)
+                cache[key] = (bic, g, nl, min(bic, key=bic.get))
+            scored[(a, b)] = cache[key]
+            bic, _, _, t = scored[(a, b)]
             G.add_edge(a, b, weight=bic[t] / 2.0)
         return scored, nx.minimum_spanning_tree(G, weight="weight")
 
     def children(T) -> dict[tuple[str, str], str]:
-        child: dict[tuple[str, str], str] = {}
-        for comp in nx.connected_components(T):
-            r = root if root in comp else min(comp, key=parts.index)
-            for p, c in nx.bfs_edges(T, r):
-                child[(p, c)] = child[(c, p)] = c
-        return child
+        return {e: c for p, c in rooted_edges(T, parts) for e in ((p, c), (c, p))}
 
     def total(scored, T) -> float:
-        return sum(2.0 * scored[(a, b) if (a, b) in scored else (b, a)][0][scored[(a, b) if (a, b) in scored else (b, a)][3]]
-                   / 2.0 for a, b in T.edges())
+        out = 0.0
+        for a, b in T.edges():
+            bic, _, _, t = scored[(a, b)] if (a, b) in scored else scored[(b, a)]
+            out += bic[t]
+        return out
 
-    _, T = score({})
+    scored, T = score({})
+    if not both:
+        return scored, total(scored, T), children(T)
     seen: list[frozenset] = []
     best = None
     for _ in range(rounds):
@@ -413,9 +420,10 @@ def fuse(
 
     tried = 0
     results = []
+    cache: dict = {}  # pair scores by (pair, groups): assignments share most of them
     for ass in _assignments(groups, targets):
         tried += 1
-        _, total, _ = _tree_with_child_groups(parts, sels, ass, config)
+        _, total, _ = _tree_with_child_groups(parts, sels, ass, config, cache)
         # more groups than parts: an assignment that leaves an informative group out for an
         # uninformative one ("pulls the handle" 0.5/0.5 instead of "the door rotates") would
         # escape the caption — place as many informative groups as possible; then as many
@@ -435,13 +443,13 @@ def fuse(
         onsets: dict[tuple[str, str], float | None] = {}
         ranked = []
         for rank, total, ass in near:
-            _, _, child = _tree_with_child_groups(parts, sels, ass, config)
+            _, _, child = _tree_with_child_groups(parts, sels, ass, config, cache)
             ranked.append((-_narration_agreement(ass, child, order, tracks, onsets), total, ass))
         ranked.sort(key=lambda r: (r[0], r[1]))
         ass = ranked[0][2]
     else:
         ass = min(pool, key=lambda r: r[1])[2]
-    scored, total, child = _tree_with_child_groups(parts, sels, ass, config)
+    scored, total, child = _tree_with_child_groups(parts, sels, ass, config, cache)
 
     edges: dict[tuple[str, str], tuple[Any, float, str]] = {}
     scores: dict[tuple[str, str], tuple[dict[str, float], dict[str, float]]] = {}

@@ -70,6 +70,18 @@ def _to_frame(parent: PoseTrack, valid: np.ndarray, axis: np.ndarray, origin: np
     return se3.rotate(q0, axis), p0 + se3.rotate(q0, origin)
 
 
+def rooted_edges(T: nx.Graph, parts: list[str]) -> list[tuple[str, str]]:
+    """The (parent, child) edges of a forest ``T`` over ``parts``: each tree rooted at the static
+    scene (``world`` / ``background``) if it holds it, else at its first part; the static
+    scene's tree first, breadth first."""
+    root = next((p for p in STATIC_NAMES if p in parts), parts[0])
+    out = []
+    for comp in sorted(nx.connected_components(T), key=lambda c: root not in c):
+        r = root if root in comp else min(comp, key=parts.index)
+        out += list(nx.bfs_edges(T, r))
+    return out
+
+
 def spanning_tree(
     parts: list[str],
     edges: dict[tuple[str, str], tuple[FitResult, float, str]],
@@ -90,39 +102,36 @@ def spanning_tree(
     for (a, b), (_, cost, _) in edges.items():
         G.add_edge(a, b, weight=float(cost))
     T = nx.minimum_spanning_tree(G, weight="weight")
-    root = next((p for p in STATIC_NAMES if p in parts), parts[0])
     joints: list[Joint] = []
-    for comp in sorted(nx.connected_components(T), key=lambda c: root not in c):
-        r = root if root in comp else min(comp, key=parts.index)
-        for parent, child in nx.bfs_edges(T, r):
-            if (parent, child) in edges:
-                res, _, evidence = edges[(parent, child)]
-                key = (parent, child)
-            else:
-                res0, _, evidence = edges[(child, parent)]
-                key = (child, parent)
-                rel = tracks[child].relative_to(tracks[parent])
-                res = fit_model(rel, res0.type, config)
-            bic, ll = scores.get(key, ({}, {})) if scores else ({}, {})
-            if not bic:
-                bic, ll = {res.type: res.bic}, {res.type: res.log_likelihood}
-            valid = tracks[parent].valid & tracks[child].valid
-            axis, origin = _to_frame(tracks[parent], valid, res.axis, res.origin)
-            params = {k: v for k, v in res.params.items() if not k.startswith("_")}
-            params.update(
-                axis_in_parent=res.axis,
-                origin_in_parent=res.origin,
-                k=res.k,
-                n=res.n,
-                outlier_ratio=res.outlier_ratio,
-                pos_error=res.pos_error,
-                rot_error=res.rot_error,
-                sigma_pos=res.sigma_pos,
-                sigma_rot=res.sigma_rot,
-            )
-            joints.append(
-                Joint(parent, child, res.type, axis, origin, res.range, res.q, dict(bic), dict(ll), evidence, params)
-            )
+    for parent, child in rooted_edges(T, parts):
+        if (parent, child) in edges:
+            res, _, evidence = edges[(parent, child)]
+            key = (parent, child)
+        else:
+            res0, _, evidence = edges[(child, parent)]
+            key = (child, parent)
+            rel = tracks[child].relative_to(tracks[parent])
+            res = fit_model(rel, res0.type, config)
+        bic, ll = scores.get(key, ({}, {})) if scores else ({}, {})
+        if not bic:
+            bic, ll = {res.type: res.bic}, {res.type: res.log_likelihood}
+        valid = tracks[parent].valid & tracks[child].valid
+        axis, origin = _to_frame(tracks[parent], valid, res.axis, res.origin)
+        params = {k: v for k, v in res.params.items() if not k.startswith("_")}
+        params.update(
+            axis_in_parent=res.axis,
+            origin_in_parent=res.origin,
+            k=res.k,
+            n=res.n,
+            outlier_ratio=res.outlier_ratio,
+            pos_error=res.pos_error,
+            rot_error=res.rot_error,
+            sigma_pos=res.sigma_pos,
+            sigma_rot=res.sigma_rot,
+        )
+        joints.append(
+            Joint(parent, child, res.type, axis, origin, res.range, res.q, dict(bic), dict(ll), evidence, params)
+        )
     return KinematicGraph(list(parts), joints, frame)
 
 
