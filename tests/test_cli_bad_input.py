@@ -418,6 +418,8 @@ def test_bench_render_bad_options_before_any_table(args, where, cli):
     (["fitt"], ["No such command 'fitt'", "Did you mean 'fit'", "(see kinograph --help)"]),
     (["simulate", "door", "--width", "abc"], ["simulate: Invalid value for '--width'", "integer"]),
     (["bench", "render", "--bogus"], ["bench render: No such option", "(see kinograph bench render --help)"]),
+    (["structure", "a", "b", "--sigma-pos"], ["structure: Option '--sigma-pos' requires an argument",
+                                              "(see kinograph structure --help)"]),  # raised before a context exists
 ])
 def test_a_usage_error_is_one_line(args, needles, cli):
     code, out, err = cli(args)

@@ -413,7 +413,7 @@ def test_temporaries_of_killed_runs_are_swept(tmp_path):
     stale_dir = tmp_path / f".out.{host}-{dead.pid}.x1y2.tmp"
     stale_dir.mkdir()
     (stale_dir / "frame.png").write_bytes(b"half")
-    stale_old = tmp_path / f".out.old.{dead.pid}"
+    stale_old = tmp_path / f".out.old.{host}-{dead.pid}"
     stale_old.mkdir()
     live = tmp_path / f".out.{host}-{os.getppid()}.z9.tmp"   # a running process's: kept
     live.mkdir()

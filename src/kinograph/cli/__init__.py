@@ -112,7 +112,7 @@ def _run(argv: list[str] | None) -> None:
     except Exception as err:
         if not _is_click_error(err):
             raise
-        sys.exit(_usage_error(err))
+        sys.exit(_usage_error(err, sys.argv[1:] if argv is None else argv))
 
 
 def _is_click_error(err: BaseException) -> bool:
@@ -122,10 +122,25 @@ def _is_click_error(err: BaseException) -> bool:
     return any(c.__name__ == "ClickException" for c in type(err).__mro__)
 
 
-def _usage_error(err) -> int:
+def _command_words(argv: list[str]) -> list[str]:
+    """The (sub)command names ``argv`` starts with: ``bench render`` of ``bench render --bogus``."""
+    import typer.main
+
+    group, words = typer.main.get_command(app), []
+    for a in argv:
+        sub = getattr(group, "commands", {}).get(a)
+        if sub is None:
+            break
+        words.append(a)
+        group = sub
+    return words
+
+
+def _usage_error(err, argv: list[str]) -> int:
     """Print a click error as one line (``kinograph: bench render: Invalid value for '--width':
-    ... (see kinograph bench render --help)``) and return its exit status (2 for usage errors).
-    ``kinograph bench`` with no arguments prints the command's help instead, as click does."""
+    ... (see kinograph bench render --help)``) and return its exit status (2 for usage errors; an
+    error raised before the command is known, "Option '--x' requires an argument", is placed by
+    ``argv``). ``kinograph bench`` with no arguments prints the command's help and exits 0."""
     ctx = getattr(err, "ctx", None)
     if type(err).__name__ == "NoArgsIsHelpError":
         # typer's rich help printed itself when the error was made; plain click's is the message
@@ -133,8 +148,8 @@ def _usage_error(err) -> int:
         if text.strip():
             print(text)
         return 0
-    path = ctx.command_path.split()[1:] if ctx is not None else []   # without the program's name
+    path = ctx.command_path.split()[1:] if ctx is not None else _command_words(argv)  # without the program's name
     message = " ".join(str(err.format_message()).split())
-    hint = f" (see kinograph {' '.join(path + ['--help'])})" if ctx is not None else ""
+    hint = f" (see kinograph {' '.join(path + ['--help'])})"
     print(f"kinograph: {' '.join(path) + ': ' if path else ''}{message}{hint}", file=sys.stderr)
     return int(getattr(err, "exit_code", 2) or 2)

@@ -65,7 +65,11 @@ def check_output_dir(out: Path, force: bool = False, inputs: Iterable[Path | Non
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a directory")
-    _check_creatable(out)
+    mount = out.is_dir() and os.path.ismount(out)  # filled in place: its parent may be read-only
+    if mount:
+        _probe_write(out)
+    else:
+        _check_creatable(out)
     if out.exists():
         r_out = out.resolve()
         if replaced:
@@ -78,7 +82,7 @@ def check_output_dir(out: Path, force: bool = False, inputs: Iterable[Path | Non
                     raise InputError(f"{option} {out}: {what} the input {inp}; replacing it would delete the input "
                                      f"(choose another output directory)")
             check_replaceable(out, force)
-        if r_out.parent != r_out and not os.access(r_out.parent, os.W_OK | os.X_OK):
+        if r_out.parent != r_out and not mount and not os.access(r_out.parent, os.W_OK | os.X_OK):
             raise InputError(f"{r_out.parent}: not writable (permission denied)")
         if not replaced and not os.access(out, os.W_OK | os.X_OK):
             raise InputError(f"{out}: not writable (permission denied)")

@@ -237,7 +237,8 @@ def structure(
     from kinograph.kinematics import fit_all
 
     for f, t in zip(files, tracks):  # each part's own track, fitted against the tracks' frame
-        check_quaternion_order(f, t, fit_all(t, cfg), cfg)
+        if t.has_orientation:
+            check_quaternion_order(f, t, fit_all(t, cfg), cfg)
     names: list[str] = []
     for f in files:
         base = f.stem
@@ -288,7 +289,7 @@ def check_quaternion_order(path: Path, track, sel, cfg) -> None:
     if not track.has_orientation or best.outlier_ratio <= 0.2:
         return
     alt = fit_all(replace(track, orientations=np.asarray(track.orientations)[:, [1, 2, 3, 0]]), cfg).best
-    if alt.outlier_ratio < 0.1 and alt.outlier_ratio < 0.5 * best.outlier_ratio:
+    if alt.outlier_ratio < 0.1:  # (and so under half of best's, which is above 0.2)
         raise InputError(
             f"{path}: the orientations look like (w, x, y, z): read as (x, y, z, w), kinograph's order, "
             f"{best.outlier_ratio:.0%} of the poses are outliers of the best joint ({best.type}), read as "

@@ -44,6 +44,11 @@ def ground(
         raise InputError("ground: give either a CAPTION or --file F (not both, not neither)")
     check_finite(margin, "--margin", low=0.0)
     check_finite(temperature, "--temperature", low=0.0, low_open=True)
+    from kinograph.language.embeddings import BACKENDS
+
+    grounder = grounder.strip().lower()
+    if backend not in BACKENDS:  # (the dictionary grounder uses none, but a typo is a typo)
+        raise InputError(f"--backend: unknown embedding backend {backend!r} (choose from {', '.join(BACKENDS)})")
     if grounder == "dictionary" and (margin is not None or temperature is not None):
         raise InputError(f"{'--margin' if margin is not None else '--temperature'}: the dictionary grounder has none "
                          f"(it applies to --grounder hard or soft)")

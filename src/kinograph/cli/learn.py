@@ -189,7 +189,6 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
             "mentions": [m.to_dict() for m in result.mentions],
             "caption_report": report,
             "position_only_parts": position_only_parts(result.perception),
-            "coverage_warnings": coverage,
             "seconds": elapsed,
         }
         # URDF links named after the caption's nouns where it named a part ('seat', 'backrest')

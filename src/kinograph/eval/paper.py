@@ -148,12 +148,7 @@ def find_demos(data: str | os.PathLike) -> list[Path]:
         raise InputError(f"{root}: no such dataset directory")
     idx = root / "index.json"
     if idx.is_file():
-        from kinograph.io.demo import read_text_file
-
-        try:
-            index = json.loads(read_text_file(idx))
-        except ValueError as e:
-            raise InputError(f"{idx}: not a dataset index (invalid JSON: {e})") from None
+        index = _read_index(idx)
         demos = index.get("demos") if isinstance(index, dict) else None
         if not isinstance(demos, list):
             raise InputError(f"{idx}: not a dataset index (expected an object with a \"demos\" list)")
@@ -179,18 +174,23 @@ def find_demos(data: str | os.PathLike) -> list[Path]:
     return paths
 
 
+def _read_index(idx: Path) -> Any:
+    """A dataset's index.json, parsed (InputError for unreadable text or invalid JSON)."""
+    from kinograph.io.demo import read_text_file
+
+    try:
+        return json.loads(read_text_file(idx))
+    except ValueError as e:
+        raise InputError(f"{idx}: not a dataset index (invalid JSON: {e})") from None
+
+
 def dataset_preset(data: str | os.PathLike) -> str | None:
     """The preset a dataset directory was rendered from (``kinograph dataset`` writes it into
     index.json), or None when it has no index or the index names no preset."""
     idx = Path(data) / "index.json"
     if not idx.is_file():
         return None
-    from kinograph.io.demo import read_text_file
-
-    try:
-        index = json.loads(read_text_file(idx))
-    except ValueError as e:
-        raise InputError(f"{idx}: not a dataset index (invalid JSON: {e})") from None
+    index = _read_index(idx)
     preset = index.get("preset") if isinstance(index, dict) else None
     return preset if isinstance(preset, str) and preset else None
 

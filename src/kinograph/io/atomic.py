@@ -3,7 +3,7 @@
 Results are written into a hidden temporary sibling, ``.NAME.HOST-PID.XXXX.tmp``, and renamed into
 place. An exception, Ctrl-C or SIGTERM removes it; a process killed outright (SIGKILL, power loss)
 cannot, so the next write of the same output on the same host removes the temporaries (and
-``.NAME.old.PID`` leftovers of a replacement) whose process is gone.
+``.NAME.old.HOST-PID`` leftovers of a replacement) whose process is gone.
 """
 
 from __future__ import annotations
@@ -31,8 +31,8 @@ def _alive(pid: int) -> bool:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    except (PermissionError, OSError):
-        return True  # another user's process, or we cannot tell: keep its files
+    except OSError:
+        return True  # another user's process (PermissionError), or we cannot tell: keep its files
     return True
 
 
@@ -42,7 +42,7 @@ def sweep_stale(path: str | os.PathLike) -> list[Path]:
     path = Path(path)
     parent = path.parent
     tmp = re.compile(rf"^\.{re.escape(path.name)}\.{re.escape(_host())}-(\d+)\..*\.tmp$")
-    old = re.compile(rf"^\.{re.escape(path.name)}\.old\.(\d+)$")
+    old = re.compile(rf"^\.{re.escape(path.name)}\.old\.{re.escape(_host())}-(\d+)$")
     removed = []
     try:
         entries = list(parent.iterdir())
@@ -172,7 +172,7 @@ def output_dir(out: str | os.PathLike, force: bool = False) -> Iterator[Path]:
                 os.replace(entry, out / entry.name)
             tmp.rmdir()
         elif out.exists():
-            old = out.with_name(f".{out.name}.old.{os.getpid()}")
+            old = out.with_name(f".{out.name}.old.{_host()}-{os.getpid()}")
             os.replace(out, old)
             try:
                 os.replace(tmp, out)

@@ -90,7 +90,10 @@ class FitConfig:
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < least:
                 raise InputError(f"FitConfig: {name} must be an integer >= {least}, got {v!r}")
         if self.up is not None:
-            u = np.asarray(self.up, dtype=float) if not isinstance(self.up, str) else np.zeros(0)
+            try:
+                u = np.asarray(self.up, dtype=float) if not isinstance(self.up, str) else np.zeros(0)
+            except (TypeError, ValueError):
+                u = np.zeros(0)
             if u.shape != (3,) or not np.isfinite(u).all() or np.linalg.norm(u) < 1e-9:
                 raise InputError(f"FitConfig: up must be a non-zero vector of 3 numbers (or None), got {self.up!r}")
 

@@ -1023,9 +1023,13 @@ def no_parts_error(path, p: Perception, config: VisionConfig = VisionConfig()) -
     from kinograph.errors import InputError, NoPartsError
 
     why = why_no_parts(p, config)
+    return (InputError if _input_at_fault(p, config) else NoPartsError)(f"{path}: no moving part found: {why}")
+
+
+def _input_at_fault(p: Perception, config: VisionConfig) -> bool:
+    """Too few frames, or depth outside the working range in the first image (wrong depth_scale?)."""
     frac = p.stats.get("depth_in_range")
-    broken = p.n_frames < config.min_track_frames or (frac is not None and frac < 0.05)
-    return (InputError if broken else NoPartsError)(f"{path}: no moving part found: {why}")
+    return p.n_frames < config.min_track_frames or (frac is not None and frac < 0.05)
 
 
 def why_no_parts(p: Perception, config: VisionConfig = VisionConfig()) -> str:
@@ -1034,8 +1038,8 @@ def why_no_parts(p: Perception, config: VisionConfig = VisionConfig()) -> str:
     if p.n_frames < config.min_track_frames:
         return (f"only {p.n_frames} frame{'s' if p.n_frames != 1 else ''}; a part must be seen in at least "
                 f"{config.min_track_frames}")
-    frac = p.stats.get("depth_in_range")
-    if frac is not None and frac < 0.05:
+    if _input_at_fault(p, config):  # (and so the depth, the frames being enough)
+        frac = p.stats["depth_in_range"]
         med = p.stats.get("depth_median_m", 0.0)
         if not med:
             return "depth/000000.png: no depth readings (every pixel is 0 = no reading)"
