@@ -247,6 +247,7 @@ def test_cli_tags_graph_of_a_tagged_swinging_door(tmp_path):
     assert r.returncode == 0, r.stderr
     doc = json.loads(r.stdout)
     assert doc["n_tags"] == 1 and doc["tags"][0]["frames_seen"] >= 0.9 * T
+    assert doc["coverage_warnings"] == []  # the tag is seen throughout
     (j,) = doc["graph"]["joints"]
     assert (j["parent"], j["child"], j["type"]) == ("world", "tag3", "revolute")
     assert abs(abs(j["axis"][1]) - 1.0) < 0.02  # vertical hinge (camera y axis)

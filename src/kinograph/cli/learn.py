@@ -75,14 +75,19 @@ def _learn_options(language: str, backend: str, up: str | None):
 BEYOND_RANGE = {"revolute": np.radians(2.0), "prismatic": 0.01}  # beyond a range's end by more than this
 
 
-def coverage_lines(graph, min_fraction: float = 0.75, max_beyond: float = 0.1) -> list[str]:
+def coverage_lines(graph, min_fraction: float = 0.75, max_beyond: float = 0.1,
+                   limits: str = "its range and the URDF limits", tracked: str = "the part or its parent was not tracked"
+                   ) -> list[str]:
     """One line per moving joint whose range and URDF limits do not cover its motion:
 
     * its value is known in fewer than ``min_fraction`` of the frames (its part, or its parent, was
       not tracked in the rest): they span only the motion seen while it was tracked;
     * more than ``max_beyond`` of its known per-frame values lie beyond its range (by over 2° or
       1 cm): the fit took those poses for outliers (e.g. the perceived orientation slipped), so the
-      range ends short of the motion."""
+      range ends short of the motion.
+
+    ``limits`` / ``tracked``: how the lines name the range and the lost tracking (``kinograph
+    tags`` writes no URDF, and it loses tags, not parts)."""
     from kinograph.cli.kinematics import fmt_range
 
     lines = []
@@ -92,9 +97,8 @@ def coverage_lines(graph, min_fraction: float = 0.75, max_beyond: float = 0.1) -
         q = np.asarray(j.q, float)
         known = int(np.isfinite(q).sum())
         if known < min_fraction * len(q):
-            lines.append(f"{j.parent} → {j.child}: joint value known in {known} of {len(q)} frames (the part or its "
-                         f"parent was not tracked in the rest): its range and the URDF limits cover only the tracked "
-                         f"motion")
+            lines.append(f"{j.parent} → {j.child}: joint value known in {known} of {len(q)} frames ({tracked} "
+                         f"in the rest): {limits} cover only the tracked motion")
         tol = BEYOND_RANGE.get(j.type, 0.0)
         qk = q[np.isfinite(q)]
         out = (qk < j.range[0] - tol) | (qk > j.range[1] + tol)
@@ -102,7 +106,7 @@ def coverage_lines(graph, min_fraction: float = 0.75, max_beyond: float = 0.1) -
             reach = (float(qk.min()), float(qk.max()))
             lines.append(f"{j.parent} → {j.child}: {int(out.sum())} of {known} frames lie beyond its range "
                          f"{fmt_range(j.type, j.range)} (they reach {fmt_range(j.type, reach)}): the fit took them "
-                         f"for outliers, so the range and the URDF limits may end short of the motion")
+                         f"for outliers, so {limits.replace('its ', 'the ')} may end short of the motion")
     return lines
 
 

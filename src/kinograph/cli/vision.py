@@ -127,8 +127,12 @@ def tags(
     ctx, cb = _progress("tags", progress)
     with ctx:
         res = tag_graph(d, progress=cb)
+    from kinograph.cli.learn import coverage_lines
+
+    coverage = coverage_lines(res.graph, limits="its range", tracked="a tag of the pair was not seen")
     doc = res.to_dict(with_q=with_q)
     doc["demo"] = str(demo)
+    doc["coverage_warnings"] = coverage
     if json_out:
         typer.echo(json.dumps(doc))
         return
@@ -144,6 +148,8 @@ def tags(
         t.add_row(j.parent, j.child, j.type, "[" + ", ".join(f"{x:+.3f}" for x in j.axis) + "]" if j.type != "rigid" else "—",
                   fmt_range(j.type, j.range))
     con.print(t)
+    for line in coverage:
+        con.print(line, markup=False)
 
 
 @bench_app.command("vision")
