@@ -188,3 +188,20 @@ def test_the_api_names_bad_arguments():
     # non-unit quaternions are normalised, not fitted as they are
     q2 = np.tile([0, 0, 0, 2.0], (20, 1))
     assert fit_all(PoseTrack(p, q2)).best.type == "prismatic"
+
+
+def test_an_outlier_on_the_line_does_not_stretch_the_range():
+    """A stray pose that lands on a drawer's line past its end is an inlier by the likelihood but
+    isolated in time; the reported range (the URDF's limits) ignores it (QA: 0–0.35 m reported
+    as −0.10…0.35 m)."""
+    from kinograph.kinematics.models import observed_range
+
+    q = np.linspace(0.0, 0.35, 60)
+    q[20] = -0.10  # a stray inlier
+    assert observed_range(q, np.ones(60, bool)) == pytest.approx((0.0, 0.35))
+    assert observed_range(q[:3], np.ones(3, bool)) == pytest.approx((0.0, q[2]))  # too few: the plain span
+    rng = np.random.default_rng(4)
+    P = np.c_[np.linspace(0, 0.35, 80), np.zeros(80), np.full(80, 1.5)] + rng.normal(0, 0.003, (80, 3))
+    P[30] = [-0.10, 0.0, 1.5]  # on the line's extension, mid-motion
+    fit = fit_all(PoseTrack(P)).best
+    assert fit.type == "prismatic" and fit.range[0] > -0.02 and fit.range[1] == pytest.approx(0.35, abs=0.02)

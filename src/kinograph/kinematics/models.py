@@ -850,6 +850,20 @@ def fit_model(track: PoseTrack, type: str, config: FitConfig = FitConfig(), _sig
     return min([free, *held], key=lambda f: f.bic)
 
 
+def observed_range(q: np.ndarray, inlier: np.ndarray, window: int = 5) -> tuple[float, float]:
+    """The reported range of a fit (``FitResult.range``, the URDF's limits): the span of the
+    inliers' q in time order after a running median of ``window`` inliers. An outlier that lands
+    near the model by chance (on a drawer's line, past its end) is an inlier by the likelihood
+    but isolated in time: it no longer stretches the range (QA: a 0–0.35 m drawer with 20 %
+    outliers reported −0.10…0.35 m). Fewer than ``window`` inliers: their plain span."""
+    sel = q[inlier] if inlier.any() else q
+    if len(sel) >= window:
+        from scipy.ndimage import median_filter
+
+        sel = median_filter(sel, size=window, mode="nearest")
+    return float(sel.min()), float(sel.max())
+
+
 def _moves(fit: FitResult, margin: float = 1.0) -> bool:
     """Whether a 1-DOF fit's range is longer than the noise: range × speed ≥ ``margin`` × √(2π).
     Only a motion that is there can be held to the vertical: a held model of a motionless track
@@ -925,12 +939,7 @@ def _fit(track: PoseTrack, t: PoseTrack, type: str, model: "_Model", config: Fit
     rot_err = float(ws @ (np.sqrt(d2r) * sr)) if has_rot else float("nan")
     q_full = np.full(len(track), np.nan)
     q_full[track.valid] = q_all
-    if type == "rigid":
-        rng_q = (0.0, 0.0)
-    elif inl.any():
-        rng_q = (float(q_all[inl].min()), float(q_all[inl].max()))
-    else:
-        rng_q = (float(q_all.min()), float(q_all.max()))
+    rng_q = (0.0, 0.0) if type == "rigid" else observed_range(q_all, inl)
     params = dict(extras)
     params["axis_variant"] = model.variant
     params["_prm"] = prm
