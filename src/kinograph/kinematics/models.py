@@ -38,7 +38,7 @@ are comparable. Tracks must be in time order for this estimate.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -829,7 +829,7 @@ def _check_track(track: PoseTrack) -> PoseTrack:
         if (norms < 1e-6).any():
             raise InputError(f"{track.name or 'track'}: pose {int(np.argmax(norms < 1e-6))} has a zero quaternion")
         if (np.abs(norms - 1.0) > 1e-6).any():  # unit quaternions (x, y, z, w) from here on
-            t = PoseTrack(t.positions, t.orientations / norms[:, None], t.timestamps, None, name=t.name, frame=t.frame)
+            t = replace(t, orientations=t.orientations / norms[:, None])
     return t
 
 
