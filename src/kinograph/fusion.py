@@ -440,15 +440,15 @@ def fuse(
         # the evidence cannot tell these apart (every type agrees, e.g. two revolute parts):
         # the narration's order decides — the part named first is the one that moved first
         order = {g.key: min(i for i, m in enumerate(mentions) if m in g.mentions) for g in groups}
-        onsets: dict[tuple[str, str], float | None] = {}
+        midpoints: dict[tuple[str, str], float | None] = {}
         ranked = []
         for rank, total, ass in near:
             _, _, child = _tree_with_child_groups(parts, sels, ass, config, cache)
-            ranked.append((-_narration_agreement(ass, child, order, tracks, onsets), total, ass))
+            ranked.append((-_narration_agreement(ass, child, order, tracks, midpoints), total, ass))
         ranked.sort(key=lambda r: (r[0], r[1]))
         ass = ranked[0][2]
     else:
-        ass = min(pool, key=lambda r: r[1])[2]
+        ass = near[0][2]  # the lowest total of the pool, alone within the tolerance
     scored, total, child = _tree_with_child_groups(parts, sels, ass, config, cache)
 
     edges: dict[tuple[str, str], tuple[Any, float, str]] = {}
