@@ -45,7 +45,7 @@ def test_fit_sigma_options(cli):
     [
         ("0 0 0\n1 2 3 4 5\n", "bad.log:2: expected 3 or 7 numbers, got 5"),
         ("0 0 0\n1 1 1\n", "bad.log: needs at least 3 poses, got 2"),
-        ("0 0 0\nnan 0 0\n1 1 1\n", "bad.log:2: NaN or infinite value"),
+        ("0 0 0\nnan 0 0\n1 1 1\n", "bad.log:2: NaN in some of its values"),
     ],
 )
 def test_fit_bad_input_one_line(tmp_path, content, message, cli):
@@ -135,12 +135,78 @@ def test_structure_out_writes_graph_and_urdf_that_replay(tmp_path, cli):
     assert code == 2 and "not empty" in err
 
 
-def test_structure_refuses_unsynchronised_timestamps(tmp_path, cli):
+def test_structure_refuses_tracks_that_do_not_overlap_in_time(tmp_path, cli):
     a, b = tmp_path / "a.csv", tmp_path / "b.csv"
     a.write_text("t,x,y,z\n0,0,0,0\n1,0,0,1\n2,0,0,2\n")
     b.write_text("t,x,y,z\n100,0,0,0\n101,0,0,1\n102,0,0,2\n")
     code, _, err = cli(["structure", str(a), str(b)])
-    assert code == 2 and "b.csv: row 1 is at t = 100 s" in err and "synchronized" in err
+    assert code == 2 and "b.csv: only 0 of its poses fall within the times of" in err and "overlap in time" in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_structure_refuses_tracks_with_and_without_times(tmp_path, cli):
+    a, b = tmp_path / "a.csv", tmp_path / "b.log"
+    a.write_text("t,x,y,z\n0,0,0,0\n1,0,0,1\n2,0,0,2\n")
+    b.write_text("0 0 0\n0 0 1\n0 0 2\n")
+    code, _, err = cli(["structure", str(a), str(b)])
+    assert code == 2 and "b.log: has no times but" in err and "a t column or none" in err
+
+
+def _hinge_and_slider(n=120, seed=3):
+    """A lid on a hinge about z through (0.2, 0, 0) and a slider along x (world frame)."""
+    rng = np.random.default_rng(seed)
+    s = np.linspace(0, 1, n)
+    ang = np.radians(70) * s
+    lid_p = np.c_[0.2 + 0.3 * np.cos(ang), 0.3 * np.sin(ang), np.full(n, 0.5)] + rng.normal(0, 0.002, (n, 3))
+    lid_q = np.c_[np.zeros((n, 2)), np.sin(ang / 2), np.cos(ang / 2)]
+    sl_p = np.c_[0.4 * s, np.full(n, -0.3), np.full(n, 0.2)] + rng.normal(0, 0.002, (n, 3))
+    sl_q = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+    return lid_p, lid_q, sl_p, sl_q
+
+
+def test_structure_takes_tracks_on_different_clocks_and_with_gaps(tmp_path, cli):
+    """A roboticist's logs: world at 30 Hz, the lid at 20 Hz from another clock and unseen for a
+    while, the slider at 30 Hz offset by 10 ms. The graph is the one of the synchronised tracks."""
+    from kinograph.types import PoseTrack
+
+    n = 120
+    t30 = np.arange(n) / 30.0
+    lid_p, lid_q, sl_p, sl_q = _hinge_and_slider(n)
+    world = PoseTrack(np.zeros((n, 3)), np.tile([0.0, 0, 0, 1], (n, 1)), t30, name="world")
+    t20 = np.arange(0, t30[-1], 1 / 20.0) + 0.004
+    lid_at = lambda t: np.interp(t, t30, np.arange(n))  # noqa: E731
+    k = np.clip(np.round(lid_at(t20)).astype(int), 0, n - 1)
+    valid = np.ones(len(t20), bool)
+    valid[30:40] = False  # the lid's tag unseen for half a second
+    lid = PoseTrack(lid_p[k], lid_q[k], t20, valid, name="lid")
+    slider = PoseTrack(sl_p, sl_q, t30 + 0.010, name="slider")
+    files = [tmp_path / "world.csv", tmp_path / "lid.csv", tmp_path / "slider.csv"]
+    for f, tr in zip(files, (world, lid, slider)):
+        write_track(f, tr)
+    assert "nan" in files[1].read_text()
+    code, out, err = cli(["structure", *map(str, files), "--out", str(tmp_path / "model")])
+    assert code == 0, err
+    assert "tracks on different clocks: all sampled at the 120 times of" in out and "world.csv" in out
+    g = json.loads((tmp_path / "model" / "graph.json").read_text())
+    types = {(j["parent"], j["child"]): j["type"] for j in g["joints"]}
+    assert types == {("world", "lid"): "revolute", ("world", "slider"): "prismatic"}, types
+    lid_j = next(j for j in g["joints"] if j["child"] == "lid")
+    assert abs(abs(lid_j["axis"][2]) - 1) < 0.01
+
+
+def test_structure_on_one_clock_is_unchanged_by_synchronise(tmp_path, cli):
+    """Tracks that share their times (to 1 ms) are used as they are: no clock line."""
+    from kinograph.types import PoseTrack
+
+    n = 60
+    t = np.arange(n) / 30.0
+    lid_p, lid_q, _, _ = _hinge_and_slider(n)
+    files = [tmp_path / "world.csv", tmp_path / "lid.csv"]
+    write_track(files[0], PoseTrack(np.zeros((n, 3)), np.tile([0.0, 0, 0, 1], (n, 1)), t, name="world"))
+    write_track(files[1], PoseTrack(lid_p, lid_q, t + 0.0004, name="lid"))
+    code, out, err = cli(["structure", *map(str, files)])
+    assert code == 0, err
+    assert "different clocks" not in out and "revolute" in out
 
 
 @pytest.mark.parametrize("times, line", [("0,2,1,3", 4), ("0,0,0,0", 3)])

@@ -51,7 +51,8 @@ def test_too_few_poses(tmp_path):
 def test_nan_and_inf(tmp_path, bad):
     f = tmp_path / "n.log"
     f.write_text(f"0 0 0\n0 {bad} 0\n0 0 1\n")
-    with pytest.raises(InputError, match=r"n\.log:2: NaN or infinite value"):
+    want = r"n\.log:2: NaN in some of its values" if bad == "nan" else r"n\.log:2: infinite value"
+    with pytest.raises(InputError, match=want):
         read_track(f)
 
 
@@ -172,3 +173,43 @@ def test_more_track_file_mistakes_are_named(tmp_path, name, text, message):
     with pytest.raises(InputError) as e:
         read_track(tmp_path / name)
     assert message in str(e.value)
+
+
+def test_unseen_rows_are_invalid_not_refused(tmp_path):
+    """NaN throughout (text), empty fields (CSV) and null (JSON) mark an instant the part was not seen."""
+    (tmp_path / "a.log").write_text("0 0 0\nnan nan nan\n0 0 1\n0 0 2\n")
+    (tmp_path / "b.csv").write_text("t,x,y,z,qx,qy,qz,qw\n0,0,0,0,0,0,0,1\n1,,,,,,,\n2,0,0,1,0,0,0,1\n3,0,0,2,0,0,0,1\n")
+    (tmp_path / "c.json").write_text(json.dumps({"positions": [[0, 0, 0], None, [0, 0, 1], [0, 0, 2]],
+                                                 "orientations": [[0, 0, 0, 1], None, [0, 0, 0, 1], [0, 0, 0, 1]]}))
+    (tmp_path / "d.json").write_text(json.dumps([[0, 0, 0], None, [0, 0, 1], [0, 0, 2]]))
+    for name in ("a.log", "b.csv", "c.json", "d.json"):
+        t = read_track(tmp_path / name)
+        assert t.valid.tolist() == [True, False, True, True], name
+        assert np.allclose(t.positions[t.valid], [[0, 0, 0], [0, 0, 1], [0, 0, 2]])
+
+
+def test_a_perception_json_part_track_reads_with_its_valid_mask(tmp_path):
+    """The track object of perception.json (positions with nulls, a 'valid' list) is a track file."""
+    obj = {"name": "part1", "frame": "camera0", "positions": [None, [0, 0, 1], [0, 0, 1.1], [0, 0, 1.2]],
+           "orientations": [None, [0, 0, 0, 1], [0, 0, 0, 1], [0, 0, 0, 1]], "valid": [False, True, True, True]}
+    (tmp_path / "p.json").write_text(json.dumps(obj))
+    t = read_track(tmp_path / "p.json")
+    assert t.valid.tolist() == [False, True, True, True] and t.has_orientation
+
+
+def test_too_few_seen_rows_are_named(tmp_path):
+    (tmp_path / "a.log").write_text("0 0 0\nnan nan nan\nnan nan nan\n0 0 2\n")
+    with pytest.raises(InputError, match=r"a\.log: needs at least 3 poses, got 2 \(2 rows unseen\)"):
+        read_track(tmp_path / "a.log")
+
+
+def test_write_track_marks_unseen_rows_and_reads_back(tmp_path):
+    n = 5
+    P = np.arange(15, dtype=float).reshape(n, 3) / 10
+    Q = np.tile([0.0, 0, 0, 1], (n, 1))
+    valid = np.array([True, False, True, True, False])
+    P[~valid] = 123.0  # whatever an unseen row holds, it is written as NaN
+    write_track(tmp_path / "r.csv", PoseTrack(P, Q, np.arange(n, dtype=float), valid, name="r"))
+    back = read_track(tmp_path / "r.csv")
+    assert back.valid.tolist() == valid.tolist()
+    assert np.allclose(back.positions[valid], P[valid])

@@ -135,7 +135,7 @@ def fit(
             out.append(
                 {
                     "file": str(f),
-                    "n": len(t),
+                    "n": int(t.valid.sum()),
                     "full_pose": t.has_orientation,
                     "type": b.type,
                     "axis": b.axis.tolist(),
@@ -176,7 +176,7 @@ def fit(
         bics = [sel.models[k].bic for k in ("rigid", "prismatic", "revolute")]
         table.add_row(
             name,
-            str(len(t)),
+            str(int(t.valid.sum())),
             f"[bold]{b.type}[/bold]",
             _fmt_vec(b.axis) if b.type != "rigid" else "—",
             _fmt_vec(b.origin),
@@ -189,7 +189,7 @@ def fit(
 
 @app.command()
 def structure(
-    files: list[Path] = typer.Argument(..., help="K synchronized part tracks, one per file, all of the same length."),
+    files: list[Path] = typer.Argument(..., help="K part tracks, one per file: row for row synchronized, or with times (a t column) on any clocks."),
     as_json: bool = typer.Option(False, "--json", help="Print the kinematic graph as JSON."),
     sigma_pos: Optional[str] = typer.Option(None, "--sigma-pos", help=SIGMA_POS_HELP, metavar="M"),
     sigma_rot: Optional[str] = typer.Option(None, "--sigma-rot", help=SIGMA_ROT_HELP, metavar="RAD"),
@@ -227,13 +227,11 @@ def structure(
         up=parse_up(up),
         seed=seed,
     )
+    from kinograph.io.tracks import synchronise
+
     tracks = _read_tracks(files)
-    lengths = {str(f): len(t) for f, t in zip(files, tracks)}
-    if len(set(lengths.values())) > 1:
-        first = str(files[0])
-        odd = next(k for k, v in lengths.items() if v != lengths[first])
-        raise InputError(f"{odd}: has {lengths[odd]} poses but {first} has {lengths[first]}; part tracks must be synchronized")
-    _check_synchronised(files, tracks)
+    sync = synchronise(tracks)
+    tracks = sync.tracks
     from kinograph.kinematics import fit_all
 
     for f, t in zip(files, tracks):  # each part's own track, fitted against the tracks' frame
@@ -254,6 +252,8 @@ def structure(
         typer.echo(json.dumps(graph.to_dict(with_q=False), indent=2))
         return
     console = make_console()
+    if (line := clock_line(files, sync)) is not None:
+        console.print(line, markup=False)
     table = Table(title=f"kinograph structure — {len(names)} parts, root {graph.joints[0].parent if graph.joints else names[0]}")
     for col in ("parent", "child", "type", "axis", "origin", "range", "BIC rigid", "BIC prism.", "BIC revol."):
         table.add_column(col)
@@ -296,19 +296,14 @@ def check_quaternion_order(path: Path, track, sel, cfg) -> None:
             f"(w, x, y, z) {alt.outlier_ratio:.0%} ({alt.type}); put w last, or name the CSV columns qw,qx,qy,qz")
 
 
-def _check_synchronised(files: list[Path], tracks: list) -> None:
-    """Tracks that carry timestamps must carry the same ones (row i of every file is one instant);
-    1 ms of disagreement is tolerated (clocks written with few digits)."""
-    from kinograph.errors import InputError
-
-    timed = [(f, t) for f, t in zip(files, tracks) if t.timestamps is not None]
-    for f, t in timed[1:]:
-        f0, t0 = timed[0]
-        d = np.abs(np.asarray(t.timestamps) - np.asarray(t0.timestamps))
-        if (d > 1e-3).any():
-            i = int(np.argmax(d > 1e-3))
-            raise InputError(f"{f}: row {i + 1} is at t = {t.timestamps[i]:g} s but {f0} row {i + 1} at "
-                             f"{t0.timestamps[i]:g} s; part tracks must be synchronized row for row")
+def clock_line(files: list[Path], sync) -> str | None:
+    """One line saying onto whose times tracks on different clocks were put (None if they shared one)."""
+    if sync.clock is None:
+        return None
+    n = len(sync.tracks[sync.clock])
+    inter = ", ".join(f"{f.name} {k}" for i, (f, k) in enumerate(zip(files, sync.interpolated)) if i != sync.clock)
+    return (f"tracks on different clocks: all sampled at the {n} times of {files[sync.clock]} "
+            f"(poses interpolated between a track's own samples: {inter}; unseen across a gap)")
 
 
 def _write_structure(out: Path, force: bool, graph, tracks: dict, files: list[Path]) -> dict:

@@ -5,7 +5,12 @@
 * ``.csv``: a header naming the columns; ``x,y,z`` required, ``qx,qy,qz,qw`` optional (all four or
   none), ``t`` optional (seconds, strictly increasing: rows in time order).
 * ``.json``: ``{"positions": [[x,y,z],...], "orientations": [[qx,qy,qz,qw],...] | null,
-  "timestamps": [...] | null}`` or a bare list of 3- or 7-number rows.
+  "timestamps": [...] | null, "valid": [true, ...] (optional)}`` or a bare list of 3- or 7-number
+  rows (a part track of ``kinograph perceive``'s perception.json is such an object).
+
+A row whose pose values are all NaN (``nan``, an empty CSV field, JSON ``null``) is an instant at
+which the part was not seen (``PoseTrack.valid`` False there); a row with only some of them NaN is
+refused. :func:`synchronise` puts tracks written on different clocks onto one timeline.
 
 Positions in metres, quaternions (x, y, z, w); non-unit quaternions are normalised with a warning.
 A track whose positions span more than ``MAX_SPAN`` (10 m) is refused: no articulated part moves
@@ -19,6 +24,7 @@ import csv
 import json
 import math
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -47,7 +53,7 @@ def read_track(path: str | Path, min_poses: int = 3, max_span: float | None = MA
     else:
         rows, ts, lines = _parse_text(path, text)
     track = _make_track(path, rows, ts, lines, min_poses)
-    span = float(np.linalg.norm(np.ptp(track.positions, axis=0)))
+    span = float(np.linalg.norm(np.ptp(track.positions[track.valid], axis=0)))
     if max_span is not None and span > max_span:
         raise InputError(f"{path}: positions span {span:.4g} m — tracks are in metres "
                          f"(millimetres? divide by 1000)")
@@ -111,7 +117,8 @@ def _parse_csv(path: Path, text: str):
         if len(rec) != len(header):
             raise InputError(f"{path}:{lineno}: expected {len(header)} columns, got {len(rec)}")
         try:
-            rows.append([float(rec[c]) for c in cols])
+            # an empty pose field is NaN: a row of them is an instant the part was not seen
+            rows.append([float(rec[c]) if rec[c].strip() else math.nan for c in cols])
             if tcol is not None:
                 ts.append(float(rec[tcol]))
         except ValueError:
@@ -134,33 +141,40 @@ def _parse_json(path: Path, text: str):
         pos = data["positions"]
         ori = data.get("orientations")
         ts = data.get("timestamps")
+        valid = data.get("valid")
         if not isinstance(pos, list):
             raise InputError(f"{path}: 'positions' must be a list of [x, y, z] rows, got {type(pos).__name__}")
         if ori is not None and not isinstance(ori, list):
             raise InputError(f"{path}: 'orientations' must be a list of [qx, qy, qz, qw] rows or null, got {type(ori).__name__}")
         if ori is not None and len(ori) != len(pos):
             raise InputError(f"{path}: 'orientations' has {len(ori)} rows but 'positions' {len(pos)}")
+        if valid is not None and (not isinstance(valid, list) or len(valid) != len(pos)
+                                  or not all(isinstance(v, bool) for v in valid)):
+            raise InputError(f"{path}: 'valid' must be a list of true/false as long as 'positions'")
         rows = []
         for i, p in enumerate(pos):
-            row = list(p) if isinstance(p, list) else [p]
+            row = [None] * 3 if p is None else list(p) if isinstance(p, list) else [p]
             if len(row) != 3:
                 raise InputError(f"{path}: positions[{i}]: expected 3 numbers, got {len(row)}")
             if ori is not None:
-                o = list(ori[i]) if isinstance(ori[i], list) else [ori[i]]
+                o = [None] * 4 if ori[i] is None else list(ori[i]) if isinstance(ori[i], list) else [ori[i]]
                 if len(o) != 4:
                     raise InputError(f"{path}: orientations[{i}]: expected 4 numbers, got {len(o)}")
                 row += o
+            if valid is not None and not valid[i]:
+                row = [None] * len(row)
             rows.append(row)
     elif isinstance(data, list):
         rows = []
+        width = next((len(r) for r in data if isinstance(r, list)), 3)
         for i, r in enumerate(data):
-            row = list(r) if isinstance(r, list) else [r]
+            row = [None] * width if r is None else list(r) if isinstance(r, list) else [r]
             if len(row) not in (3, 7):
                 raise InputError(f"{path}: row {i}: expected 3 or 7 numbers, got {len(row)}")
             rows.append(row)
     else:
         raise InputError(f"{path}: expected a JSON object or list")
-    rows = [_json_numbers(path, f"row {i}", r) for i, r in enumerate(rows)]
+    rows = [_json_numbers(path, f"row {i}", r, null=True) for i, r in enumerate(rows)]
     if ts is not None:
         if not isinstance(ts, list) or len(ts) != len(rows):
             raise InputError(f"{path}: 'timestamps' must be a list as long as 'positions'")
@@ -168,11 +182,14 @@ def _parse_json(path: Path, text: str):
     return rows, ts, [f"row {i}" for i in range(len(rows))]  # where: a row, not a line of the file
 
 
-def _json_numbers(path: Path, what: str, values: list) -> list[float]:
+def _json_numbers(path: Path, what: str, values: list, null: bool = False) -> list[float]:
     """The JSON values as floats, or InputError: booleans, strings, nested lists and integers
-    too large for a float are not numbers."""
+    too large for a float are not numbers (``null``: JSON null is NaN, an unseen pose)."""
     out = []
     for x in values:
+        if x is None and null:
+            out.append(math.nan)
+            continue
         if isinstance(x, bool) or not isinstance(x, (int, float)):
             raise InputError(f"{path}: {what}: not all numbers (got {json.dumps(x)[:40]})")
         try:
@@ -188,21 +205,27 @@ def _at(path: Path, where) -> str:
 
 
 def _make_track(path: Path, rows, ts, lines, min_poses: int) -> PoseTrack:
-    if len(rows) < min_poses:
-        raise InputError(f"{path}: needs at least {min_poses} poses, got {len(rows)}")
     widths = {len(r) for r in rows}
     if len(widths) > 1:
         raise InputError(f"{path}: rows mix 3 and 7 numbers")
-    A = np.asarray(rows, dtype=float)
-    bad = ~np.isfinite(A).all(axis=1)
+    A = np.asarray(rows, dtype=float).reshape(len(rows), -1)
+    unseen = np.isnan(A).all(axis=1) if A.shape[1] else np.zeros(len(A), bool)
+    bad = ~np.isfinite(A).all(axis=1) & ~unseen
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise InputError(f"{_at(path, lines[i])}: NaN or infinite value")
+        what = "infinite value" if np.isinf(A[i]).any() else (
+            "NaN in some of its values (a row is a whole pose, or NaN throughout for an instant the part was not seen)")
+        raise InputError(f"{_at(path, lines[i])}: {what}")
+    n_seen = int((~unseen).sum())
+    if n_seen < min_poses:
+        extra = f" ({int(unseen.sum())} rows unseen)" if unseen.any() else ""
+        raise InputError(f"{path}: needs at least {min_poses} poses, got {n_seen}{extra}")
     P = A[:, :3]
     Q = None
     if A.shape[1] == 7:
-        Q = A[:, 3:7]
+        Q = A[:, 3:7].copy()
         norms = np.linalg.norm(Q, axis=1)
+        norms[unseen] = 1.0
         if (norms < 1e-9).any():
             i = int(np.flatnonzero(norms < 1e-9)[0])
             raise InputError(f"{_at(path, lines[i])}: zero quaternion")
@@ -225,7 +248,7 @@ def _make_track(path: Path, rows, ts, lines, min_poses: int) -> PoseTrack:
             i = int(back[0]) + 1
             raise InputError(f"{_at(path, lines[i])}: time {T[i]:g} s is not after the previous row's {T[i - 1]:g} s "
                              f"(rows must be in time order, one per instant)")
-    return PoseTrack(P, Q, T, None, name=path.stem, frame=str(path))
+    return PoseTrack(P, Q, T, ~unseen if unseen.any() else None, name=path.stem, frame=str(path))
 
 
 def write_track(path: str | Path, track: PoseTrack) -> None:
@@ -236,6 +259,101 @@ def write_track(path: str | Path, track: PoseTrack) -> None:
     out = [",".join(cols)]
     for i in range(len(track)):
         t = track.timestamps[i] if track.timestamps is not None else float(i)
-        vals = [t, *track.positions[i]] + (list(track.orientations[i]) if track.orientations is not None else [])
+        vals = [*track.positions[i]] + (list(track.orientations[i]) if track.orientations is not None else [])
+        vals = [t, *(vals if track.valid[i] else [math.nan] * len(vals))]  # unseen: NaN throughout
         out.append(",".join(repr(float(v)) if math.isfinite(v) else "nan" for v in vals))
     write_text(path, "\n".join(out) + "\n")
+
+
+@dataclass(frozen=True)
+class Synchronised:
+    """Tracks on one timeline (:func:`synchronise`): ``tracks`` in the given order; ``clock``: the
+    index of the track whose times are the timeline, or None when the tracks already shared it;
+    ``interpolated``: per track, the number of poses interpolated between two of its own samples."""
+
+    tracks: list[PoseTrack]
+    clock: int | None
+    interpolated: list[int]
+
+
+def synchronise(tracks: list[PoseTrack], tolerance: float = 1e-3, gap_factor: float = 3.0) -> Synchronised:
+    """Put part tracks on one timeline so that row i of every track is one instant.
+
+    Tracks without timestamps must already be row-synchronised (the same length). Tracks with
+    timestamps that agree within ``tolerance`` seconds row for row are returned as they are.
+    Otherwise the timeline is the times of the track seen at the most instants, and every other
+    track is sampled at them: a sample within ``tolerance`` is taken as it is, an instant between
+    two of the track's samples is interpolated (positions linearly, orientations by slerp) when the
+    two are at most ``gap_factor`` times the track's median sample interval apart, and is unseen
+    otherwise (the part was not tracked then, or the instant is outside the track's time span).
+    Mixing tracks with and without times is refused (:class:`InputError`, naming the track's
+    ``frame``, its file)."""
+    timed = [t.timestamps is not None for t in tracks]
+    if not any(timed):
+        n = len(tracks[0])
+        odd = next((t for t in tracks if len(t) != n), None)
+        if odd is not None:
+            raise InputError(f"{odd.frame}: has {len(odd)} poses but {tracks[0].frame} has {n}; tracks without "
+                             f"times (a t column) must be synchronized row for row")
+        return Synchronised(list(tracks), None, [0] * len(tracks))
+    if not all(timed):
+        a = tracks[timed.index(True)]
+        b = tracks[timed.index(False)]
+        raise InputError(f"{b.frame}: has no times but {a.frame} has; give every track a t column or none")
+    t0 = np.asarray(tracks[0].timestamps)
+    if all(len(t) == len(t0) and np.all(np.abs(np.asarray(t.timestamps) - t0) <= tolerance) for t in tracks):
+        return Synchronised(list(tracks), None, [0] * len(tracks))
+    clock = max(range(len(tracks)), key=lambda i: (int(tracks[i].valid.sum()), -i))
+    times = np.asarray(tracks[clock].timestamps)
+    out, counts = [], []
+    for i, tr in enumerate(tracks):
+        if i == clock:
+            out.append(tr)
+            counts.append(0)
+            continue
+        resampled, k = _resample(tr, times, tolerance, gap_factor)
+        if int(resampled.valid.sum()) < 3:
+            raise InputError(f"{tr.frame}: only {int(resampled.valid.sum())} of its poses fall within the times of "
+                             f"{tracks[clock].frame} ({times[0]:g}–{times[-1]:g} s); the tracks must overlap in time")
+        out.append(resampled)
+        counts.append(k)
+    return Synchronised(out, clock, counts)
+
+
+def _resample(tr: PoseTrack, times: np.ndarray, tolerance: float, gap_factor: float) -> tuple[PoseTrack, int]:
+    """``tr`` sampled at ``times`` (see :func:`synchronise`); returns it and the number of poses
+    interpolated."""
+    from kinograph.kinematics import se3
+
+    seen = np.flatnonzero(tr.valid)
+    ts = np.asarray(tr.timestamps)[seen]
+    P = tr.positions[seen]
+    Q = tr.orientations[seen] if tr.orientations is not None else None
+    step = float(np.median(np.diff(ts))) if len(ts) > 1 else 0.0
+    n = len(times)
+    pos = np.full((n, 3), np.nan)
+    ori = np.full((n, 4), np.nan) if Q is not None else None
+    valid = np.zeros(n, bool)
+    j = np.searchsorted(ts, times)  # ts[j-1] < times <= ts[j]
+    interpolated = 0
+    for k, (t, jj) in enumerate(zip(times, j)):
+        near = [m for m in (jj - 1, jj) if 0 <= m < len(ts) and abs(ts[m] - t) <= tolerance]
+        if near:
+            m = min(near, key=lambda m: abs(ts[m] - t))
+            pos[k] = P[m]
+            if ori is not None:
+                ori[k] = Q[m]
+            valid[k] = True
+            continue
+        if jj == 0 or jj == len(ts) or ts[jj] - ts[jj - 1] > gap_factor * step:
+            continue
+        u = (t - ts[jj - 1]) / (ts[jj] - ts[jj - 1])
+        pos[k] = (1 - u) * P[jj - 1] + u * P[jj]
+        if ori is not None:
+            a, b = Q[jj - 1], Q[jj]
+            b = b if float(np.dot(a, b)) >= 0 else -b
+            rel = se3.quat_multiply(se3.quat_conjugate(a), b)
+            ori[k] = se3.quat_multiply(a, se3.rotvec_to_quat(u * se3.quat_to_rotvec(rel)))
+        valid[k] = True
+        interpolated += 1
+    return PoseTrack(pos, ori, times.copy(), valid, tr.name, tr.frame), interpolated
