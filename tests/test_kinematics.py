@@ -205,3 +205,28 @@ def test_an_outlier_on_the_line_does_not_stretch_the_range():
     P[30] = [-0.10, 0.0, 1.5]  # on the line's extension, mid-motion
     fit = fit_all(PoseTrack(P)).best
     assert fit.type == "prismatic" and fit.range[0] > -0.02 and fit.range[1] == pytest.approx(0.35, abs=0.02)
+
+
+@pytest.mark.parametrize("kind", ["prismatic", "revolute"])
+def test_a_stray_first_pose_is_not_the_joints_zero(kind):
+    """QA: a drawer whose first pose was 4.7 cm into its travel (displaced along the line, where the
+    residual cannot see it) had its zero there: range −0.05…0.25 m for a 0…0.3 m drawer. A first
+    pose more than 3 σ along the motion from the median of the first three inlier poses is not the zero."""
+    rng = np.random.default_rng(0)
+    s = np.r_[np.zeros(30), np.linspace(0, 1, 30), np.ones(30)]
+    if kind == "prismatic":
+        a = np.array([0.6, 0.8, 0.0])
+        P = np.array([0.1, 0.2, 1.0]) + 0.3 * s[:, None] * a
+        P[0] += 0.047 * a
+        want, tol = 0.3, 0.01
+    else:
+        ang = np.radians(60) * s
+        ang[0] += np.radians(9)
+        P = np.c_[0.4 * np.cos(ang), 0.4 * np.sin(ang), np.full(len(s), 0.8)]
+        want, tol = np.radians(60), np.radians(2)
+    P = P + rng.normal(0, 0.002, P.shape)
+    r = fit_all(PoseTrack(P)).best
+    assert r.type == kind
+    lo, hi = r.range
+    assert abs(lo) < tol and abs(hi - want) < tol, r.range
+    assert np.nanmedian(np.abs(r.q[1:30])) < tol

@@ -18,7 +18,8 @@ frame of its parent) in three steps:
    :func:`_rest_mixture`, :meth:`_Model.latent`).
 
 The per-pose configuration q (metres or radians) is the model's inverse kinematics of each observation;
-q = 0 at the first valid pose and the axis sign is chosen so that the motion is mostly towards q > 0.
+q = 0 at the first valid pose — unless that pose lies more than 3 σ along the motion from the median of
+the first three inlier poses (a stray first pose), then at that median — and the axis sign is chosen so that the motion is mostly towards q > 0.
 
 Held axes: with ``FitConfig.up`` (the scene's vertical in the track's frame, e.g. from
 :mod:`kinograph.vision.gravity`) every prismatic and revolute model is fitted three times — axis
@@ -103,7 +104,7 @@ class FitResult:
     """One model fitted to one track. Axis and origin are in the track's frame.
 
     rigid: axis = 0, origin = the fixed position; params["orientation"] the fixed orientation.
-    prismatic: unit axis of travel, origin = the position at q = 0 (the first valid pose).
+    prismatic: unit axis of travel, origin = the position at q = 0 (the start of the track).
     revolute: unit rotation axis, origin = the centre of the circle (a point on the axis);
               params["radius"], params["ref_position"] / ["ref_orientation"] = the pose at q = 0.
     """
@@ -364,8 +365,10 @@ class _Model:
     def refine(self, prm, P, Q, w, sp, sr, config):
         raise NotImplementedError
 
-    def finalize(self, prm, q, P, Q):
-        """Re-zero q at the first observation, orient the axis; return (prm, q, axis, origin, extras)."""
+    def finalize(self, prm, q, P, Q, q0=None):
+        """Re-zero q at ``q0``, the configuration at the start of the track in the current
+        parametrisation (:func:`_start`; default: the first observation's), orient the axis; return
+        (prm, q, axis, origin, extras)."""
         raise NotImplementedError
 
     def speed(self, prm, sp, sr, has_rot) -> float | None:
@@ -516,7 +519,7 @@ class Rigid(_Model):
         ws = w / w.sum()
         return {"p": ws @ P, "o": None if Q is None else se3.mean_quat(Q, w)}
 
-    def finalize(self, prm, q, P, Q):
+    def finalize(self, prm, q, P, Q, q0=None):
         extras = {"position": prm["p"]}
         if prm["o"] is not None:
             extras["orientation"] = se3.canonical_quat(prm["o"])
@@ -563,9 +566,10 @@ class Prismatic(_Model):
             a = -a
         return {"c": m, "a": a, "o": None if Q is None else se3.mean_quat(Q, w)}
 
-    def finalize(self, prm, q, P, Q):
-        a = prm["a"] if np.median(q - q[0]) >= 0 else -prm["a"]
-        c = prm["c"] + np.dot(P[0] - prm["c"], a) * a
+    def finalize(self, prm, q, P, Q, q0=None):
+        q0 = float(q[0]) if q0 is None else q0  # along the old axis, from the old c
+        a = prm["a"] if np.median(q - q0) >= 0 else -prm["a"]
+        c = prm["c"] + q0 * prm["a"]
         q = (P - c) @ a
         prm = {"c": c, "a": a, "o": prm["o"]}
         extras = {}
@@ -787,14 +791,15 @@ class Revolute(_Model):
             return prm
         return out
 
-    def finalize(self, prm, q, P, Q):
+    def finalize(self, prm, q, P, Q, q0=None):
         q = np.unwrap(q)
         c0, a, u, y, r = self._frame(prm)
         o = prm["o"]
-        if np.median(q - q[0]) < 0:  # flip the axis so the motion is towards positive angles
+        q0 = float(q[0]) if q0 is None else q0
+        if np.median(q - q0) < 0:  # flip the axis so the motion is towards positive angles
             a = -a
             q = -q
-        q0 = q[0]
+            q0 = -q0
         rot0 = se3.axis_angle_quat(a, np.array(q0))
         pref = c0 + se3.rotate(rot0, prm["pref"] - c0)
         if o is not None:
@@ -805,6 +810,16 @@ class Revolute(_Model):
         if o is not None:
             extras["ref_orientation"] = se3.canonical_quat(o)
         return prm, q, a.copy(), c0.copy(), extras
+
+
+def _start(q: np.ndarray, inlier: np.ndarray | None, k: int = 3) -> float:
+    """The configuration at the start of a track: the median q of its first ``k`` poses within
+    the inlier cut-off (the first pose when there is none). :func:`fit_model` takes it as the
+    joint's zero only when the first pose is more than 3 σ from it along the motion — a stray
+    first pose, maybe displaced along the motion where the residual cannot see it; otherwise the
+    first pose is the zero, which is what the URDF's first frame and the chain's joint frames assume."""
+    idx = np.flatnonzero(inlier)[:k] if inlier is not None and inlier.any() else np.zeros(1, int)
+    return float(np.median(q[idx]))
 
 
 _MODELS: dict[str, _Model] = {"rigid": Rigid(), "prismatic": Prismatic(), "revolute": Revolute()}
@@ -914,16 +929,23 @@ def _fit(track: PoseTrack, t: PoseTrack, type: str, model: "_Model", config: Fit
         prm = model.refine(prm, P, Q, w, sp, sr, config)
         q, d2p, d2r, ll_in, span = model.score(prm, P, Q, w > 0.5, sp, sr, has_rot, rest=rest)
         logL, w, gamma = _em(ll_in, ll_out, config.em_iterations)
-    prm, q, axis, origin, extras = model.finalize(prm, q, P, Q)
+    # the zero: the start of the track, judged on every valid pose (the kept ones skip pauses)
+    q_pre, d2p_pre, d2r_pre = model.sq_residuals(prm, P_all, Q_all, sp, sr)
+    q_pre = np.unwrap(q_pre) if type == "revolute" else q_pre  # on q's branch: both start at pose 0
+    q0 = _start(q_pre, np.nan_to_num(d2p_pre + d2r_pre, nan=np.inf) <= tau2)
+    v = model.speed(prm, sp, sr, has_rot)
+    if v is None or not np.isfinite(q0) or abs(q0 - q_pre[0]) * v <= 3.0:
+        q0 = None  # the first pose is the start to within 3 sigma: it is the zero (the URDF's first frame)
+    prm, q, axis, origin, extras = model.finalize(prm, q, P, Q, q0)
     lo, hi, _ = model.latent(prm, q, w > 0.5, sp, sr, has_rot)  # same span, re-zeroed q
     rest_w = span[2]
 
     # configuration and inlier flags of every valid pose (not just the kept ones)
     res_all = model.sq_residuals(prm, P_all, Q_all, sp, sr)
     q_all = res_all[0]
-    if type == "revolute":
+    if type == "revolute":  # finalize put q = 0 at the first pose, or at the start on its branch
         q_all = np.unwrap(q_all)
-        q_all = q_all - q_all[0]
+        q_all = q_all - (q_all[0] if q0 is None else 2 * np.pi * np.round(q_all[0] / (2 * np.pi)))
     _, d2p_all, d2r_all, a_all, span_all = model.score(
         prm, P_all, Q_all, None, sp, sr, has_rot, residuals=(q_all, res_all[1], res_all[2]), span=(lo, hi),
         rest=rest,  # its weights estimated again: re-zeroing q may have swapped the range's ends
