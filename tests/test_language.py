@@ -330,6 +330,13 @@ def test_emphasis_capitals_and_punctuation_runs(caption, expected):
     ("She pulls the drawer open and the lid spins.", [("drawer", "pull"), ("lid", "spin")]),   # 'lid spins' was a noun
     ("The base swivels and then the neck is lifted up.", [("base", "swivel"), ("neck", "lift")]),
     ("The drawer slides shut.", [("drawer", "slide")]),
+    # the preset's own captions (session 13): 'backrest tilts' and 'back wheel spin' were nouns,
+    # the second 'the back wheel spins' (in apposition after a comma) was lost
+    ("The backrest tilts and the seat turns.", [("backrest", "tilt"), ("seat", "turn")]),
+    ("Someone pushes the frame of the bicycle; the front wheel spins, the back wheel spins.",
+     [("frame", "push"), ("front wheel", "spin"), ("back wheel", "spin")]),
+    ("The person pushes the frame and the front wheel and the back wheel spin.",
+     [("frame", "push"), ("front wheel", "push"), ("back wheel", "spin")]),  # (the front wheel's verb: not yet)
 ])
 def test_small_clauses_and_verbs_tagged_as_nouns(caption, expected):
     from kinograph.language.parsing import parse_caption

@@ -189,6 +189,10 @@ class _Analysis:
             return None
         low = t.text.lower()
         if not low.endswith("s"):
+            # a plural subject's verb: "... and the back wheel spin." (a coordinated noun with a
+            # noun compounded onto the verb, the clause ending there)
+            if t.dep_ == "conj" and low in self.wl.motion_verbs and self._clause_end_after_compound(t):
+                return low
             return None
         from lemminflect import getLemma
 
@@ -202,9 +206,10 @@ class _Analysis:
             # "... and the lid spins.", "the base swivels and then ...": a clause "DET NOUN VERB-s"
             # ending there, parsed as one noun phrase whose head is the verb
             return lemma
-        if t.dep_ == "dobj":
+        if t.dep_ in ("dobj", "appos"):
             # "the drawer slides out, the lid spins ...": a new clause after a comma parsed as the
-            # object of the previous verb; the real subject is the compound on its left
+            # object of the previous verb (or, "the front wheel spins, the back wheel spins", in
+            # apposition to it); the real subject is the compound on its left
             between = self.doc[min(t.head.i, t.i) + 1 : max(t.head.i, t.i)]
             has_comp = any(c.dep_ == "compound" and c.i < t.i and self._is_noun(c) for c in t.children)
             if t.head.i < t.i and has_comp and any(x.text in (",", ";") for x in between):
@@ -222,6 +227,10 @@ class _Analysis:
                 for c in t.children
             ):
                 return lemma
+            # "The backrest tilts and the seat turns.": an unknown noun tagged as an adjective, the
+            # verb after it as the subject of the next clause's verb (DET ADJ NNS, then "and")
+            if self._adjective_noun_before(t) and t.i + 1 < len(self.doc) and self.doc[t.i + 1].pos_ == "CCONJ":
+                return lemma
             return None
         if t.dep_ == "conj":
             h = t.head
@@ -233,9 +242,14 @@ class _Analysis:
         if prev is not None and (prev.tag_ in _NOUN_TAGS or prev.pos_ in ("NOUN", "PROPN")):
             return lemma
         # unknown noun tagged as an adjective: "the gizmo moves" (DET ADJ NNS at the root)
-        if prev is not None and t.dep_ == "ROOT" and prev.pos_ == "ADJ" and prev.i > 0 and prev.nbor(-1).pos_ == "DET":
+        if t.dep_ == "ROOT" and self._adjective_noun_before(t):
             return lemma
         return None
+
+    def _adjective_noun_before(self, t: Any) -> bool:
+        """``t`` follows "DET ADJ" directly: the adjective is an unknown noun ("the gizmo moves")."""
+        prev = t.nbor(-1) if t.i > 0 else None
+        return prev is not None and prev.pos_ == "ADJ" and prev.i > 0 and prev.nbor(-1).pos_ == "DET"
 
     def _clause_end_after_compound(self, t: Any) -> bool:
         """``t`` follows a noun compounded onto it ("lid spins") and ends a clause: the sentence
