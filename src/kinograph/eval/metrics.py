@@ -270,3 +270,46 @@ def classify(score: GraphScore, language: dict[tuple[str, str], EdgeLanguage], d
         if k in kinds:
             return k
     return "other"
+
+
+# ----------------------------------------------------------------------------------------------
+# link names: does the caption's noun on a URDF link name the part it is?
+# A truth part's name (``front_wheel``, ``fridge_door``) and a caption's noun ("back wheel",
+# "refrigerator door") compared as words; these pairs mean the same thing.
+_SYNONYMS = {"rear": "back", "fridge": "refrigerator", "mw": "microwave", "oven": "microwave",
+             "bike": "bicycle", "back-rest": "backrest"}
+
+
+def _words(name: str) -> list[str]:
+    """Lower-case words of a part name or noun phrase; plurals singular, synonyms folded."""
+    out = []
+    for w in name.lower().replace("_", " ").replace("-", " ").split():
+        w = _SYNONYMS.get(w, w)
+        if len(w) > 3 and w.endswith("s") and not w.endswith("ss"):
+            w = w[:-1]
+        out.append(w)
+    return out
+
+
+def names_part(label: str, part: str, parts: list[str]) -> bool:
+    """Whether the noun ``label`` names truth part ``part`` among the object's ``parts``: its head
+    word is the part's head word ("monitor base" → ``base``, "oven door" → ``mw_door``) and no
+    other part shares more of its words ("back wheel" is not ``front_wheel``; "wheel" names
+    either wheel). A whole-object noun ("monitor" for the screen) or another part's word
+    ("handle" for the door) does not."""
+    lw, pw = _words(label), _words(part)
+    if not lw or not pw or lw[-1] != pw[-1]:
+        return False
+    mine = len(set(lw) & set(pw))
+    return all(len(set(lw) & set(_words(o))) <= mine for o in parts if o != part)
+
+
+def label_score(labels: dict[str, str], mapping: dict[str, str], truth_parts: list[str]) -> dict[str, int]:
+    """Link names of one estimated graph: ``labels`` vision part -> caption noun (the URDF link
+    names learn writes), ``mapping`` vision part -> truth part. Counts: ``named`` matched parts
+    that got a noun, ``right`` of those whose noun names their truth part (:func:`names_part`),
+    ``matched`` matched parts; ``unmatched`` nouns put on a spurious part."""
+    named = [p for p in labels if p in mapping]
+    right = sum(names_part(labels[p], mapping[p], truth_parts) for p in named)
+    return {"named": len(named), "right": int(right), "matched": len([p for p in mapping if p != WORLD]),
+            "unmatched": len([p for p in labels if p not in mapping])}

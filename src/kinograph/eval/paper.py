@@ -31,6 +31,7 @@ from kinograph.eval.metrics import (
     MatchConfig,
     classify,
     edge_language,
+    label_score,
     map_parts,
     score_graph,
 )
@@ -273,10 +274,11 @@ def evaluate_demo(path: str | os.PathLike, config: BenchConfig = BenchConfig(),
                 mentions[(key, k)] = ground(p, g, config.noun_evidence)
         timings["language"] = time.perf_counter() - t
 
-    def estimate(names: list[str]) -> dict[tuple[str, int | None], tuple[Any, str | None]]:
-        """Vision-only and fused graphs over the world + the parts ``names``."""
+    def estimate(names: list[str]) -> dict[tuple[str, int | None], tuple[Any, str | None, dict[str, str]]]:
+        """Vision-only and fused graphs over the world + the parts ``names``, each with its error
+        message (or None) and the URDF link names its caption gives (part -> noun)."""
         if not names:
-            return {key: (None, None) for key in keys}
+            return {key: (None, None, {}) for key in keys}
         tracks = {k: v for k, v in perception.tracks().items() if k == "world" or k in names}
         t = time.perf_counter()
         selections = fit_pairs(tracks, fusion_config.fit)
@@ -286,9 +288,11 @@ def evaluate_demo(path: str | os.PathLike, config: BenchConfig = BenchConfig(),
         for key in keys:
             try:
                 fused = fuse(tracks, mentions[key], config=fusion_config, selections=selections, frame="camera0")
-                out[key] = (fused.graph, None)
+                # the link names learn writes: the nouns the assignment put on parts
+                labels = {part: noun for noun, part in fused.assignment.items() if not noun.startswith("<")}
+                out[key] = (fused.graph, None, labels)
             except KinographError as e:
-                out[key] = (None, str(e))
+                out[key] = (None, str(e), {})
         timings["fusion"] += time.perf_counter() - t
         return out
 
@@ -300,12 +304,15 @@ def evaluate_demo(path: str | os.PathLike, config: BenchConfig = BenchConfig(),
 
     t = time.perf_counter()
     for key in keys:
-        graph, err = graphs[key]
+        graph, err, labels = graphs[key]
         run: dict[str, Any] = {"grounding": key[0], "caption": key[1]}
         if err:
             run["error"] = err
         if graph is not None:
             run["edges"] = [[j.parent, j.child, j.type, j.evidence] for j in graph.joints]
+        if key[0] != "vision" and graph is not None:
+            run["labels"] = labels
+            run["label_score"] = label_score(labels, match_gt.mapping, list(gt.parts))
         scored = [(name, graph, tr, n_v) for name, tr in truths.items()]
         scored.append(("oracle", oracle[key][0], truths["groundtruth"], len(kept)))
         for name, g, tr, nv in scored:
@@ -447,11 +454,46 @@ def aggregate(demos: list[dict[str, Any]]) -> dict[str, Any]:
             table2[truth] = {"rows": rows2, "total": tot2}
     tags_agree = [d["tags"]["vs_groundtruth"] for d in demos if d["tags"].get("available")]
     return {
-        "table1": table1, "table2": table2, "groundings": groundings,
+        "table1": table1, "table2": table2, "groundings": groundings, "labels": _label_table(demos, objs, groundings),
         "tag_graph_vs_groundtruth": {"demos": len(tags_agree), "of": len(demos),
                                      "s_h": _frac([a["s_h"] for a in tags_agree]),
                                      "s_s": _frac([a["s_s"] for a in tags_agree])},
     }
+
+
+def _label_table(demos: list[dict[str, Any]], objs: list[str], groundings: list[str]) -> dict[str, Any]:
+    """Per object and grounding, summed over its demos' captions: URDF link names right / parts
+    named (matched parts only, :func:`kinograph.eval.metrics.label_score`), of the matched parts."""
+    keys = ("right", "named", "matched")
+
+    def total(runs: list[dict[str, Any]]) -> dict[str, int]:
+        return {k: sum(r["label_score"][k] for r in runs) for k in keys}
+
+    rows = []
+    for o in objs:
+        ds = [d for d in demos if d["object"] == o]
+        row: dict[str, Any] = {"object": o, "label": LABELS.get(o, o)}
+        for g in groundings:
+            row[g] = total([r for d in ds for r in d["runs"] if r["grounding"] == g and "label_score" in r])
+        if any(row[g]["matched"] for g in groundings):
+            rows.append(row)
+    tot = {g: {k: sum(r[g][k] for r in rows) for k in keys} for g in groundings}
+    return {"rows": rows, "total": tot}
+
+
+def label_rows(agg: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
+    """Header and rows of the link-name table: per grounding "right / named (matched)"."""
+    t = agg.get("labels") or {}
+    gs = agg["groundings"]
+    head = ["Object", *gs]
+
+    def cell(c: dict[str, int]) -> str:
+        return f"{c['right']} / {c['named']} ({c['matched']})"
+
+    rows = [[r["label"], *[cell(r[g]) for g in gs]] for r in t.get("rows", [])]
+    if rows:
+        rows.append(["**Total**", *[f"**{cell(t['total'][g])}**" for g in gs]])
+    return head, rows
 
 
 def stage_times(demos: list[dict[str, Any]]) -> dict[str, float]:
@@ -580,6 +622,14 @@ def render_markdown(result: dict[str, Any]) -> str:
             out += [f"### Table II — 5 captions per demo, scored against {TRUTH_LABELS[truth]}", "",
                     _md_table(head, rows), ""]
     out += [T2_LEGEND, ""]
+    head, rows = label_rows(agg)
+    if rows:
+        out += ["### URDF link names — 5 captions per demo", "",
+                "Not a metric of the paper. Each cell: links whose name (the caption's noun on that part) names "
+                "the groundtruth part it matched / matched parts the caption named (matched parts, summed over the "
+                "runs). A noun names a part when its head word is the part's and no other part shares more of its "
+                "words (\"back wheel\" is not the front wheel; \"oven door\" is the microwave door; the whole "
+                "object, \"monitor\", names no part).", "", _md_table(head, rows), ""]
     st = result["stages"]
     out += ["Time per stage (s, summed over demos): " + ", ".join(f"{k} {v:.0f}" for k, v in st.items()), ""]
     return "\n".join(out)
@@ -610,6 +660,14 @@ def rich_tables(result: dict[str, Any]) -> list[Any]:
             for r in rows:
                 t.add_row(*[c.replace("**", "") for c in r])
             tables.append(t)
+    head, rows = label_rows(agg)
+    if rows:
+        t = Table(title="URDF link names — 5 captions per demo", caption="cells: right / named (matched parts); see bench.md")
+        for h in head:
+            t.add_column(h, justify="left" if h == "Object" else "right")
+        for r in rows:
+            t.add_row(*[c.replace("**", "") for c in r])
+        tables.append(t)
     return tables
 
 
