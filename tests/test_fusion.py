@@ -328,3 +328,28 @@ def test_the_narrations_order_tells_two_revolute_parts_apart(recline_first):
     assert r.assignment == {"seat": "part1", "backrest": "part2"}, (cap, r.assignment)
     assert {(j.parent, j.child, j.type) for j in r.graph.joints} == {("world", "part1", "revolute"),
                                                                      ("part1", "part2", "revolute")}
+
+
+def test_a_part_is_not_named_by_a_group_its_joint_contradicts():
+    """bicycle_02 of the paper preset: vision finds only the frame (pushed straight); the caption's
+    informative group is "the front wheel turns", so the assignment places it on the frame and
+    vision keeps the frame prismatic. The URDF link was named 'front_wheel'; now the frame's
+    link takes the caption's frame noun, whose verb does not argue against prismatic."""
+    from kinograph.fusion import caption_names, fuse
+    from kinograph.language.grounders import Likelihood, Mention
+
+    n = 60
+    s = np.linspace(0, 0.6, n)
+    frame = PoseTrack(np.c_[s, np.zeros(n), np.full(n, 2.0)], np.tile([0.0, 0, 0, 1], (n, 1)), name="part1")
+    world = PoseTrack(np.zeros((n, 3)), np.tile([0.0, 0, 0, 1], (n, 1)), name="world")
+    tracks = {"world": world, "part1": frame}
+    mentions = [
+        Mention("bicycle frame", "frame", "walk", "ambiguous", Likelihood(0.5, 0.5), 0, True),
+        Mention("front wheel", "wheel", "turn", "revolute", Likelihood(0.0, 1.0), 1, False),
+    ]
+    r = fuse(tracks, mentions)
+    assert r.graph.joints[0].type == "prismatic" and r.assignment == {"front wheel": "part1"}  # the premise
+    assert caption_names(r, tracks) == {"part1": "bicycle frame"}
+    # a caption that names only the contradicting part names nothing
+    r2 = fuse(tracks, mentions[1:])
+    assert caption_names(r2, tracks) == {}

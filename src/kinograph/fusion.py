@@ -346,6 +346,36 @@ def motion_midpoint(rel: PoseTrack, window: int = 9) -> float | None:
     return float(idx[int(np.argmax(s >= 0.5))])
 
 
+def caption_names(result: FusionResult, tracks: dict[str, PoseTrack], agree: float = 1.0) -> dict[str, str]:
+    """part -> the caption's noun for it: the names of the URDF links (``learn``) and of the parts
+    in the overlay. The assignment places every placeable group (module docstring, 2.), so with
+    more groups than parts a part can get a group its joint contradicts: the bicycle frame, the
+    one part vision found, pushed straight, gets "the front wheel turns" (the caption's only
+    informative verb; vision keeps it prismatic). A group names its part only if its verbs do not
+    argue against the part's joint type by more than ``agree`` log units; a moving part left
+    unnamed so takes, in the order the parts moved (:func:`motion_midpoint`), the first group in
+    the caption's order that is not placed and whose verbs allow its type. Groups without a noun
+    name nothing."""
+    joint = {j.child: j for j in result.graph.joints}
+    groups = {g.key: g for g in result.groups if not g.key.startswith("<")}
+
+    def allows(g: NounGroup, part: str) -> bool:
+        j = joint.get(part)
+        return j is None or j.type not in MOVING or g.lingual.get(j.type, 0.0) >= -agree
+
+    names = {p: k for k, p in result.assignment.items() if k in groups and allows(groups[k], p)}
+    free = [p for p, j in joint.items() if p not in names and j.type in MOVING and p in tracks and j.parent in tracks]
+    unused = [g for k, g in groups.items() if k not in names.values()]
+    if free and unused:
+        when = {p: motion_midpoint(tracks[p].relative_to(tracks[joint[p].parent])) for p in free}
+        for p in sorted(free, key=lambda p: (when[p] is None, when[p] or 0.0)):
+            g = next((g for g in unused if allows(g, p)), None)
+            if g is not None:
+                names[p] = g.key
+                unused.remove(g)
+    return names
+
+
 def _narration_agreement(ass: dict[str, NounGroup], child: dict[tuple[str, str], str], order: dict[str, int],
                          tracks: dict[str, PoseTrack], cache: dict) -> int:
     """How far an assignment agrees with the caption's order: over pairs of named parts, +1 when

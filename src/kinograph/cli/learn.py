@@ -158,7 +158,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
     from kinograph.export.urdf import link_names
     from kinograph.export.overlay import overlay_png
     from kinograph.export.replay import replay_summary
-    from kinograph.fusion import caption_report
+    from kinograph.fusion import caption_names, caption_report
     from kinograph.cli.checks import check_input_dir, check_output_dir
     from kinograph.io.atomic import output_dir, write_bytes
     from kinograph.io.demo import Demo
@@ -195,10 +195,9 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
             "position_only_parts": position_only_parts(result.perception),
             "seconds": elapsed,
         }
-        # URDF links named after the caption's nouns where it named a part ('seat', 'backrest')
-        # (a group of verbs without a noun, '<swivel#2>', names nothing)
-        labels = {part: noun for noun, part in result.fusion.assignment.items()
-                  if captioned and not noun.startswith("<")}
+        # URDF links named after the caption's nouns where it named a part ('seat', 'backrest'),
+        # unless its verbs contradict the joint (fusion.caption_names)
+        labels = caption_names(result.fusion, result.perception.tracks()) if captioned else {}
         extra["urdf_links"] = link_names(graph, labels)
         write_urdf(tmp / "model.urdf", graph, name=demo_path.resolve().name, labels=labels)
         replay = replay_summary(tmp / "model.urdf", graph, result.perception.tracks(), labels)

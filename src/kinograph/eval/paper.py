@@ -219,6 +219,7 @@ def evaluate_demo(path: str | os.PathLike, config: BenchConfig = BenchConfig(),
     from kinograph.fusion import fuse
     from kinograph.kinematics import fit_pairs
     from kinograph.language import ground, make_grounder, parse_caption
+    from kinograph.fusion import caption_names
     from kinograph.pipeline import scene_fusion_config
     from kinograph.vision import perceive
 
@@ -289,7 +290,7 @@ def evaluate_demo(path: str | os.PathLike, config: BenchConfig = BenchConfig(),
             try:
                 fused = fuse(tracks, mentions[key], config=fusion_config, selections=selections, frame="camera0")
                 # the link names learn writes: the nouns the assignment put on parts
-                labels = {part: noun for noun, part in fused.assignment.items() if not noun.startswith("<")}
+                labels = caption_names(fused, tracks)
                 out[key] = (fused.graph, None, labels)
             except KinographError as e:
                 out[key] = (None, str(e), {})
