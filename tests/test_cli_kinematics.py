@@ -140,7 +140,7 @@ def test_structure_refuses_tracks_that_do_not_overlap_in_time(tmp_path, cli):
     a.write_text("t,x,y,z\n0,0,0,0\n1,0,0,1\n2,0,0,2\n")
     b.write_text("t,x,y,z\n100,0,0,0\n101,0,0,1\n102,0,0,2\n")
     code, _, err = cli(["structure", str(a), str(b)])
-    assert code == 2 and "b.csv: only 0 of its poses fall within the times of" in err and "overlap in time" in err
+    assert code == 2 and "b.csv: seen at only 0 of the instants" in err and "overlap in time" in err
     assert len(err.strip().splitlines()) == 1
 
 
@@ -241,3 +241,57 @@ def test_quaternions_in_wxyz_order_are_refused_not_misread(tmp_path, cli):
     np.savetxt(world, np.tile([0, 0, 0, 0, 0, 0, 1.0], (len(rows), 1)))
     code, _, err = cli(["structure", str(world), str(bad)])
     assert code == 2 and "(w, x, y, z)" in err
+
+
+def test_structure_timeline_is_not_cut_to_the_clock_tracks_span(tmp_path, cli):
+    """QA: the track seen most (the clock) ended at 6 s; the lid, logged to 10 s, opened at 6–9 s
+    and came out rigid — its last 4 s were dropped without a word."""
+    from kinograph.types import PoseTrack
+
+    t10 = np.arange(0, 10, 0.1)
+    t30 = np.arange(0, 6, 1 / 30)
+    n10 = len(t10)
+    s = np.clip((t10 - 6) / 3, 0, 1)
+    ang = np.radians(70) * s
+    rng = np.random.default_rng(0)
+    lid = PoseTrack(np.c_[0.2 + 0.3 * np.cos(ang), 0.3 * np.sin(ang), np.full(n10, 0.5)] + rng.normal(0, 0.002, (n10, 3)),
+                    np.c_[np.zeros((n10, 2)), np.sin(ang / 2), np.cos(ang / 2)], t10, name="lid")
+    world = PoseTrack(np.zeros((n10, 3)), np.tile([0.0, 0, 0, 1], (n10, 1)), t10, name="world")
+    d = np.clip(t30 / 3, 0, 1) * 0.3
+    drawer = PoseTrack(np.c_[d, np.full(len(t30), -0.3), np.full(len(t30), 0.2)] + rng.normal(0, 0.002, (len(t30), 3)),
+                       np.tile([0.0, 0, 0, 1], (len(t30), 1)), t30, name="drawer")
+    files = [tmp_path / f"{n}.csv" for n in ("world", "drawer", "lid")]
+    for f, tr in zip(files, (world, drawer, lid)):
+        write_track(f, tr)
+    code, out, err = cli(["structure", *map(str, files), "--json"])
+    assert code == 0, err
+    types = {(j["parent"], j["child"]): j["type"] for j in json.loads(out)["joints"]}
+    assert types[("world", "lid")] == "revolute" and types[("world", "drawer")] == "prismatic", types
+
+
+def test_structure_refuses_a_track_with_times_in_another_unit(tmp_path, cli):
+    from kinograph.types import PoseTrack
+
+    n = 90
+    t = np.arange(n) / 30.0
+    lid_p, lid_q, _, _ = _hinge_and_slider(n)
+    files = [tmp_path / "world.csv", tmp_path / "lid_ms.csv"]
+    write_track(files[0], PoseTrack(np.zeros((n, 3)), np.tile([0.0, 0, 0, 1], (n, 1)), t, name="world"))
+    write_track(files[1], PoseTrack(lid_p[::3], lid_q[::3], 1000 * t[::3], name="lid"))
+    code, _, err = cli(["structure", *map(str, files)])
+    assert code == 2 and "lid_ms.csv: sampled every 100 s but" in err and "milliseconds?" in err
+
+
+def test_fit_a_track_moving_from_its_first_pose_keeps_that_zero(tmp_path, cli):
+    """QA: a drawer opening 0.3 m in 0.6 s logged at 10 Hz (5 cm steps from the first sample on)
+    came out −0.05…0.25 m under a first version of the stray-first-pose rule."""
+    n = 12
+    d = np.r_[np.linspace(0, 0.3, 7), np.full(n - 7, 0.3)]
+    f = tmp_path / "fast.csv"
+    from kinograph.types import PoseTrack
+
+    write_track(f, PoseTrack(np.c_[d, np.zeros(n), np.full(n, 1.0)], None, np.arange(n) / 10.0, name="fast"))
+    code, out, err = cli(["fit", str(f), "--json"])
+    assert code == 0, err
+    lo, hi = json.loads(out)[0]["range"]
+    assert abs(lo) < 0.005 and abs(hi - 0.3) < 0.005

@@ -8,6 +8,7 @@ import numpy as np
 from kinograph.export import write_graph_json, write_urdf
 from kinograph.export.replay import replay_error, replay_errors
 from kinograph.kinematics import FitConfig, select_structure
+from kinograph.types import PoseTrack
 
 from test_structure import chain_tracks
 
@@ -142,3 +143,21 @@ def test_overlay_shows_the_first_frame_with_the_most_parts_seen():
     taken = []
     assert _free_spot(taken, 10, 50, 80, 12, 240) == (10, 50)
     assert _free_spot(taken, 20, 52, 80, 12, 240) == (20, 68)  # moved a line (12 + 4 px) down, below the first
+
+
+def test_replay_holds_a_moving_root_still(tmp_path):
+    """QA: tracks from a moving camera (the world tag moves in the camera frame) replayed 427 mm
+    off although every joint was right: the URDF's base is fixed, the root track was not."""
+    from kinograph.kinematics import se3
+
+    tracks, _ = chain_tracks(n=120, seed=3, noise=0.0, rot_noise=0.0)
+    n = len(tracks["background"])  # the root: static, at an arbitrary pose
+    ang = np.radians(np.linspace(0, 20, n))
+    Cq = np.c_[np.zeros((n, 1)), np.sin(ang / 2), np.zeros((n, 1)), np.cos(ang / 2)]  # the camera turns
+    Cp = np.c_[np.linspace(0, 0.3, n), np.zeros((n, 2))]
+    moved = {k: PoseTrack(*se3.compose(Cp, Cq, t.positions, t.orientations), t.timestamps, t.valid, t.name, t.frame)
+             for k, t in tracks.items()}
+    graph = select_structure(tracks, FitConfig(sigma_pos=0.002, sigma_rot=0.01))
+    write_urdf(tmp_path / "m.urdf", graph)
+    med, mx, rot = replay_error(tmp_path / "m.urdf", graph, moved)
+    assert mx < 1e-3 and rot < 1e-3, (med, mx, rot)

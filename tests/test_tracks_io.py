@@ -213,3 +213,24 @@ def test_write_track_marks_unseen_rows_and_reads_back(tmp_path):
     back = read_track(tmp_path / "r.csv")
     assert back.valid.tolist() == valid.tolist()
     assert np.allclose(back.positions[valid], P[valid])
+
+
+@pytest.mark.parametrize("name, text", [("h.csv", "t,x,y,z\n"), ("e.json", "[]"), ("p.json", '{"positions": []}'),
+                                        ("e.txt", ""), ("c.txt", "# only a comment\n")])
+def test_a_track_file_without_rows_is_one_line(tmp_path, name, text):
+    (tmp_path / name).write_text(text)
+    with pytest.raises(InputError, match=r": needs at least 3 poses, got 0$"):
+        read_track(tmp_path / name)
+
+
+def test_a_csv_row_of_empty_fields_is_unseen_not_skipped(tmp_path):
+    """QA: untimed rows ',,,,,,' were skipped like blank lines, shifting every later row."""
+    (tmp_path / "a.csv").write_text("x,y,z,qx,qy,qz,qw\n0,0,0,0,0,0,1\n,,,,,,\n0,0,1,0,0,0,1\n\n0,0,2,0,0,0,1\n")
+    t = read_track(tmp_path / "a.csv")
+    assert t.valid.tolist() == [True, False, True, True]
+
+
+def test_na_in_a_csv_says_how_to_write_an_unseen_pose(tmp_path):
+    (tmp_path / "a.csv").write_text("x,y,z\n0,0,0\nNA,NA,NA\n0,0,1\n0,0,2\n")
+    with pytest.raises(InputError, match=r"a\.csv:3: not a number .* \(write an unseen pose as nan or empty fields\)"):
+        read_track(tmp_path / "a.csv")

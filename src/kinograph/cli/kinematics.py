@@ -300,9 +300,10 @@ def clock_line(files: list[Path], sync) -> str | None:
     """One line saying onto whose times tracks on different clocks were put (None if they shared one)."""
     if sync.clock is None:
         return None
-    n = len(sync.tracks[sync.clock])
+    n = len(sync.tracks[sync.clock]) - sync.added
+    more = f", and at {sync.added} times of the others outside its span" if sync.added else ""
     inter = ", ".join(f"{f.name} {k}" for i, (f, k) in enumerate(zip(files, sync.interpolated)) if i != sync.clock)
-    return (f"tracks on different clocks: all sampled at the {n} times of {files[sync.clock]} "
+    return (f"tracks on different clocks: all sampled at the {n} times of {files[sync.clock]}{more} "
             f"(poses interpolated between a track's own samples: {inter}; unseen across a gap)")
 
 

@@ -93,6 +93,12 @@ def replay_errors(urdf_path: str | Path, graph: KinematicGraph, tracks: dict[str
     for part, tr in tracks.items():
         if tr.orientations is None or part not in parent:
             continue
+        root, up = part, set()
+        while root in parent and root not in up:  # the top of the part's chain: the URDF's base
+            up.add(root)
+            root = parent[root].parent
+        if root in tracks and tracks[root].orientations is not None:
+            tr = _held_root(tr, tracks[root])
         ok = np.flatnonzero(chain_known[part] & tr.valid)
         if len(ok) < 2:
             continue
@@ -105,6 +111,23 @@ def replay_errors(urdf_path: str | Path, graph: KinematicGraph, tracks: dict[str
                              np.broadcast_to(tr.orientations[f0], (len(ok), 4)))
         out[part] = (np.linalg.norm(pp - tr.positions[ok], axis=1), np.asarray(se3.quat_angle(pq, tr.orientations[ok])))
     return out
+
+
+def _held_root(tr: PoseTrack, root: PoseTrack) -> PoseTrack:
+    """``tr`` as it would be had the root (the URDF's base) stayed where it was at its first seen
+    frame: the URDF's forward kinematics moves links relative to a fixed base, but a root track
+    that moves (a world tag seen by a moving camera) carries every part with it. The identity
+    root of a vision perception leaves ``tr`` as it is."""
+    seen = np.flatnonzero(root.valid)
+    if not len(seen):
+        return tr
+    Rp, Rq = root.positions, root.orientations
+    if np.allclose(Rp[seen], Rp[seen[0]], atol=1e-9) and np.allclose(np.abs(np.sum(Rq[seen] * Rq[seen[0]], axis=1)), 1, atol=1e-12):
+        return tr  # the root does not move
+    rel = tr.relative_to(root)
+    n = len(tr)
+    p, q = se3.compose(np.broadcast_to(Rp[seen[0]], (n, 3)), np.broadcast_to(Rq[seen[0]], (n, 4)), rel.positions, rel.orientations)
+    return PoseTrack(p, q, tr.timestamps, rel.valid, tr.name, tr.frame)
 
 
 def _id(model, kind, name: str) -> int:

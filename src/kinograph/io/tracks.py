@@ -98,7 +98,9 @@ def _parse_csv(path: Path, text: str):
     ts: list[float] = []
     lines: list[int] = []
     for lineno, rec in enumerate(reader, 1):
-        if not rec or all(not c.strip() for c in rec):
+        # a blank line is skipped; a row of empty fields under the header (",,,,") is an instant
+        # the part was not seen
+        if not rec or (all(not c.strip() for c in rec) and (header is None or len(rec) != len(header))):
             continue
         if header is None:
             header = [c.strip().lower() for c in rec]
@@ -122,7 +124,9 @@ def _parse_csv(path: Path, text: str):
             if tcol is not None:
                 ts.append(float(rec[tcol]))
         except ValueError:
-            raise InputError(f"{path}:{lineno}: not a number in {rec!r}") from None
+            hint = " (write an unseen pose as nan or empty fields)" if any(
+                c.strip().lower() in ("na", "n/a", "null", "none", "-") for c in rec) else ""
+            raise InputError(f"{path}:{lineno}: not a number in {rec!r}{hint}") from None
         lines.append(lineno)
     if header is None:
         raise InputError(f"{path}: empty CSV file")
@@ -205,6 +209,8 @@ def _at(path: Path, where) -> str:
 
 
 def _make_track(path: Path, rows, ts, lines, min_poses: int) -> PoseTrack:
+    if not rows:
+        raise InputError(f"{path}: needs at least {min_poses} poses, got 0")
     widths = {len(r) for r in rows}
     if len(widths) > 1:
         raise InputError(f"{path}: rows mix 3 and 7 numbers")
@@ -269,11 +275,13 @@ def write_track(path: str | Path, track: PoseTrack) -> None:
 class Synchronised:
     """Tracks on one timeline (:func:`synchronise`): ``tracks`` in the given order; ``clock``: the
     index of the track whose times are the timeline, or None when the tracks already shared it;
-    ``interpolated``: per track, the number of poses interpolated between two of its own samples."""
+    ``interpolated``: per track, the number of poses interpolated between two of its own samples;
+    ``added``: instants added to the clock's, other tracks' samples before or after its span."""
 
     tracks: list[PoseTrack]
     clock: int | None
     interpolated: list[int]
+    added: int = 0
 
 
 def synchronise(tracks: list[PoseTrack], tolerance: float = 1e-3, gap_factor: float = 3.0) -> Synchronised:
@@ -281,13 +289,15 @@ def synchronise(tracks: list[PoseTrack], tolerance: float = 1e-3, gap_factor: fl
 
     Tracks without timestamps must already be row-synchronised (the same length). Tracks with
     timestamps that agree within ``tolerance`` seconds row for row are returned as they are.
-    Otherwise the timeline is the times of the track seen at the most instants, and every other
-    track is sampled at them: a sample within ``tolerance`` is taken as it is, an instant between
-    two of the track's samples is interpolated (positions linearly, orientations by slerp) when the
-    two are at most ``gap_factor`` times the track's median sample interval apart, and is unseen
-    otherwise (the part was not tracked then, or the instant is outside the track's time span).
-    Mixing tracks with and without times is refused (:class:`InputError`, naming the track's
-    ``frame``, its file)."""
+    Otherwise the timeline is the times of the track seen at the most instants (the clock),
+    extended by the other tracks' sample times before its first and after its last (a clock
+    track that ends early does not cut the others short), and every other track is sampled at
+    them: a sample within ``tolerance`` is taken as it is, an instant between two of the track's
+    samples is interpolated (positions linearly, orientations by slerp) when the two are at most
+    ``gap_factor`` times the track's median sample interval apart, and is unseen otherwise.
+    Refused (:class:`InputError`, naming the track's ``frame``, its file): tracks with and
+    without times mixed; a track sampled over 50 times more or less often than the clock (times
+    in milliseconds?); a track seen at fewer than 3 of the instants the clock is seen at."""
     timed = [t.timestamps is not None for t in tracks]
     if not any(timed):
         n = len(tracks[0])
@@ -304,20 +314,35 @@ def synchronise(tracks: list[PoseTrack], tolerance: float = 1e-3, gap_factor: fl
     if all(len(t) == len(t0) and np.all(np.abs(np.asarray(t.timestamps) - t0) <= tolerance) for t in tracks):
         return Synchronised(list(tracks), None, [0] * len(tracks))
     clock = max(range(len(tracks)), key=lambda i: (int(tracks[i].valid.sum()), -i))
-    times = np.asarray(tracks[clock].timestamps)
+    ref = tracks[clock]
+    ref_t = np.asarray(ref.timestamps)
+    seen_t = [np.asarray(t.timestamps)[t.valid] for t in tracks]
+    step = [float(np.median(np.diff(x))) if len(x) > 1 else 0.0 for x in seen_t]
+    for i, tr in enumerate(tracks):
+        if i != clock and step[i] > 0 and step[clock] > 0 and not 1 / 50 <= step[i] / step[clock] <= 50:
+            raise InputError(f"{tr.frame}: sampled every {step[i]:.4g} s but {ref.frame} every {step[clock]:.4g} s "
+                             f"— are the times of one of them in another unit (milliseconds?)")
+    lo, hi = ref_t[0], ref_t[-1]
+    extra = np.concatenate([x[(x < lo - tolerance) | (x > hi + tolerance)] for i, x in enumerate(seen_t) if i != clock])
+    times = ref_t
+    if len(extra):
+        extra = np.unique(extra)
+        keep = np.r_[True, np.diff(extra) > tolerance]  # samples of two tracks within the tolerance: one instant
+        times = np.sort(np.concatenate([ref_t, extra[keep]]))
     out, counts = [], []
     for i, tr in enumerate(tracks):
-        if i == clock:
-            out.append(tr)
-            counts.append(0)
-            continue
         resampled, k = _resample(tr, times, tolerance, gap_factor)
-        if int(resampled.valid.sum()) < 3:
-            raise InputError(f"{tr.frame}: only {int(resampled.valid.sum())} of its poses fall within the times of "
-                             f"{tracks[clock].frame} ({times[0]:g}–{times[-1]:g} s); the tracks must overlap in time")
         out.append(resampled)
         counts.append(k)
-    return Synchronised(out, clock, counts)
+    clock_seen = out[clock].valid
+    for i, tr in enumerate(out):
+        both = int((tr.valid & clock_seen).sum())
+        if i != clock and both < 3:
+            x = seen_t[i]
+            raise InputError(f"{tracks[i].frame}: seen at only {both} of the instants {ref.frame} is seen at "
+                             f"(its times {x[0]:g}–{x[-1]:g} s, those of {ref.frame} {lo:g}–{hi:g} s); "
+                             f"the tracks must overlap in time")
+    return Synchronised(out, clock, counts, len(times) - len(ref_t))
 
 
 def _resample(tr: PoseTrack, times: np.ndarray, tolerance: float, gap_factor: float) -> tuple[PoseTrack, int]:
@@ -333,27 +358,27 @@ def _resample(tr: PoseTrack, times: np.ndarray, tolerance: float, gap_factor: fl
     n = len(times)
     pos = np.full((n, 3), np.nan)
     ori = np.full((n, 4), np.nan) if Q is not None else None
-    valid = np.zeros(n, bool)
-    j = np.searchsorted(ts, times)  # ts[j-1] < times <= ts[j]
-    interpolated = 0
-    for k, (t, jj) in enumerate(zip(times, j)):
-        near = [m for m in (jj - 1, jj) if 0 <= m < len(ts) and abs(ts[m] - t) <= tolerance]
-        if near:
-            m = min(near, key=lambda m: abs(ts[m] - t))
-            pos[k] = P[m]
-            if ori is not None:
-                ori[k] = Q[m]
-            valid[k] = True
-            continue
-        if jj == 0 or jj == len(ts) or ts[jj] - ts[jj - 1] > gap_factor * step:
-            continue
-        u = (t - ts[jj - 1]) / (ts[jj] - ts[jj - 1])
-        pos[k] = (1 - u) * P[jj - 1] + u * P[jj]
+    # the nearest sample, taken as it is within the tolerance
+    j = np.clip(np.searchsorted(ts, times), 1, max(len(ts) - 1, 1))
+    lo_i, hi_i = j - 1, np.minimum(j, len(ts) - 1)
+    near = np.where(np.abs(ts[lo_i] - times) <= np.abs(ts[hi_i] - times), lo_i, hi_i)
+    exact = np.abs(ts[near] - times) <= tolerance
+    pos[exact] = P[near[exact]]
+    if ori is not None:
+        ori[exact] = Q[near[exact]]
+    # between two samples at most gap_factor intervals apart (and a rounding's worth more)
+    span = ts[hi_i] - ts[lo_i]
+    inside = (~exact & (ts[lo_i] < times) & (times < ts[hi_i])
+              & (span <= gap_factor * step * (1 + 1e-6) + tolerance))
+    k = np.flatnonzero(inside)
+    if len(k):
+        a, b = lo_i[k], hi_i[k]
+        u = ((times[k] - ts[a]) / (ts[b] - ts[a]))[:, None]
+        pos[k] = (1 - u) * P[a] + u * P[b]
         if ori is not None:
-            a, b = Q[jj - 1], Q[jj]
-            b = b if float(np.dot(a, b)) >= 0 else -b
-            rel = se3.quat_multiply(se3.quat_conjugate(a), b)
-            ori[k] = se3.quat_multiply(a, se3.rotvec_to_quat(u * se3.quat_to_rotvec(rel)))
-        valid[k] = True
-        interpolated += 1
-    return PoseTrack(pos, ori, times.copy(), valid, tr.name, tr.frame), interpolated
+            qa, qb = Q[a], Q[b]
+            qb = np.where((np.sum(qa * qb, axis=1) < 0)[:, None], -qb, qb)  # the short way round
+            rel = se3.quat_multiply(se3.quat_conjugate(qa), qb)
+            ori[k] = se3.quat_multiply(qa, se3.rotvec_to_quat(u * se3.quat_to_rotvec(rel)))
+    valid = exact | inside
+    return PoseTrack(pos, ori, times.copy(), valid, tr.name, tr.frame), int(inside.sum())

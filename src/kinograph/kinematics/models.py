@@ -18,8 +18,8 @@ frame of its parent) in three steps:
    :func:`_rest_mixture`, :meth:`_Model.latent`).
 
 The per-pose configuration q (metres or radians) is the model's inverse kinematics of each observation;
-q = 0 at the first valid pose — unless that pose lies more than 3 σ along the motion from the median of
-the first three inlier poses (a stray first pose), then at that median — and the axis sign is chosen so that the motion is mostly towards q > 0.
+q = 0 at the first valid pose — unless that pose is stray (:func:`_stray_start`: off the model, or a step
+to the next pose far larger than the one after), then at the median of the next three inliers — and the axis sign is chosen so that the motion is mostly towards q > 0.
 
 Held axes: with ``FitConfig.up`` (the scene's vertical in the track's frame, e.g. from
 :mod:`kinograph.vision.gravity`) every prismatic and revolute model is fitted three times — axis
@@ -812,14 +812,24 @@ class Revolute(_Model):
         return prm, q, a.copy(), c0.copy(), extras
 
 
-def _start(q: np.ndarray, inlier: np.ndarray | None, k: int = 3) -> float:
-    """The configuration at the start of a track: the median q of its first ``k`` poses within
-    the inlier cut-off (the first pose when there is none). :func:`fit_model` takes it as the
-    joint's zero only when the first pose is more than 3 σ from it along the motion — a stray
-    first pose, maybe displaced along the motion where the residual cannot see it; otherwise the
-    first pose is the zero, which is what the URDF's first frame and the chain's joint frames assume."""
-    idx = np.flatnonzero(inlier)[:k] if inlier is not None and inlier.any() else np.zeros(1, int)
-    return float(np.median(q[idx]))
+def _stray_start(q: np.ndarray, inlier: np.ndarray, speed: float | None, k: int = 3) -> float | None:
+    """The joint's zero when the track's first pose is stray, else None (the first pose is the
+    zero, which the URDF's first frame and a chain's joint frames assume).
+
+    ``q``: the configuration of every valid pose in order; ``inlier``: within the inlier cut-off;
+    ``speed``: Mahalanobis units per unit q. The first pose is stray when it is off the model, or
+    when its step to the second is over 3 σ along the motion and over three times the next step
+    (plus 3 σ) — displaced along the motion, where no residual sees it, and not a track that
+    starts while moving, whose first steps are alike. The zero is then the median q of the next
+    ``k`` inlier poses."""
+    if speed is None or not speed > 0 or len(q) < 3:
+        return None
+    d01, d12 = abs(q[1] - q[0]), abs(q[2] - q[1])
+    noise = 3.0 / speed  # 3 sigma in units of q
+    if inlier[0] and not (d01 > noise and d01 > 3.0 * d12 + noise):
+        return None
+    rest = np.flatnonzero(inlier[1:])[:k] + 1
+    return float(np.median(q[rest])) if len(rest) else None
 
 
 _MODELS: dict[str, _Model] = {"rigid": Rigid(), "prismatic": Prismatic(), "revolute": Revolute()}
@@ -932,10 +942,7 @@ def _fit(track: PoseTrack, t: PoseTrack, type: str, model: "_Model", config: Fit
     # the zero: the start of the track, judged on every valid pose (the kept ones skip pauses)
     q_pre, d2p_pre, d2r_pre = model.sq_residuals(prm, P_all, Q_all, sp, sr)
     q_pre = np.unwrap(q_pre) if type == "revolute" else q_pre  # on q's branch: both start at pose 0
-    q0 = _start(q_pre, np.nan_to_num(d2p_pre + d2r_pre, nan=np.inf) <= tau2)
-    v = model.speed(prm, sp, sr, has_rot)
-    if v is None or not np.isfinite(q0) or abs(q0 - q_pre[0]) * v <= 3.0:
-        q0 = None  # the first pose is the start to within 3 sigma: it is the zero (the URDF's first frame)
+    q0 = _stray_start(q_pre, np.nan_to_num(d2p_pre + d2r_pre, nan=np.inf) <= tau2, model.speed(prm, sp, sr, has_rot))
     prm, q, axis, origin, extras = model.finalize(prm, q, P, Q, q0)
     lo, hi, _ = model.latent(prm, q, w > 0.5, sp, sr, has_rot)  # same span, re-zeroed q
     rest_w = span[2]
@@ -953,6 +960,8 @@ def _fit(track: PoseTrack, t: PoseTrack, type: str, model: "_Model", config: Fit
     a_all = np.log1p(-gamma) + a_all
     post_all = np.exp(a_all - np.logaddexp(a_all, np.log(gamma) + ll_out))
     inl = post_all > 0.5
+    if q0 is not None:
+        inl[0] = False  # the stray first pose: not part of the reported range either
 
     k = model.k(has_rot) + (2 if rest and rest_w is not None else 0)  # the mixture's two free weights
     bic = -2.0 * logL + k * np.log(n)
