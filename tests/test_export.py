@@ -161,3 +161,23 @@ def test_replay_holds_a_moving_root_still(tmp_path):
     write_urdf(tmp_path / "m.urdf", graph)
     med, mx, rot = replay_error(tmp_path / "m.urdf", graph, moved)
     assert mx < 1e-3 and rot < 1e-3, (med, mx, rot)
+
+
+def test_overlay_axis_moves_with_its_parent():
+    """overlay.png shows a later frame; a backrest's hinge is drawn where the swivelled seat has
+    carried it, a joint on the static scene where the graph puts it."""
+    from kinograph.export.overlay import axis_at
+    from kinograph.types import Joint
+
+    n = 10
+    ang = np.radians(np.linspace(0, 90, n))
+    seat = PoseTrack(np.tile([1.0, 0, 0], (n, 1)), np.c_[np.zeros((n, 2)), np.sin(ang / 2), np.cos(ang / 2)])
+    back = PoseTrack(np.zeros((n, 3)), np.tile([0, 0, 0, 1.0], (n, 1)))
+    world = PoseTrack(np.zeros((n, 3)), np.tile([0, 0, 0, 1.0], (n, 1)))
+    tracks = {"world": world, "seat": seat, "back": back}
+    hinge = Joint("seat", "back", "revolute", np.array([0.0, 1, 0]), np.array([1.5, 0, 0]), (0.0, 0.3), np.zeros(n))
+    o, a = axis_at(hinge, tracks, n - 1)
+    assert np.allclose(o, [1.0, 0.5, 0.0]) and np.allclose(a, [-1.0, 0, 0])
+    swivel = Joint("world", "seat", "revolute", np.array([0.0, 0, 1]), np.array([1.0, 0, 0]), (0.0, 1.5), np.zeros(n))
+    o, a = axis_at(swivel, tracks, n - 1)
+    assert np.allclose(o, [1.0, 0, 0]) and np.allclose(a, [0, 0, 1.0])

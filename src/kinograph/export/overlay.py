@@ -1,7 +1,9 @@
 """overlay.png: a frame with each part's features in its colour and each joint axis drawn.
 
 The frame is the first one in which the most parts are seen (frame 0 shows no feature of a part
-first tracked later); joint axes are drawn where they were at the first frame (camera0).
+first tracked later); each joint axis is drawn where it is in that frame: the graph's axis (camera0,
+at the first frame the joint's two parts were seen together) carried along by its parent's motion
+(the static scene's joints stay put; a backrest's hinge turns with the seat that swivelled).
 """
 
 from __future__ import annotations
@@ -27,6 +29,26 @@ def overlay_frame(perception) -> int:
     return int(np.argmax(seen))
 
 
+def axis_at(joint, tracks: dict, index: int) -> tuple[np.ndarray, np.ndarray]:
+    """(origin, axis) of ``joint`` at frame ``index``: its graph origin and axis, which hold at the
+    first frame its parent and child are both seen, moved by the parent's motion since then. The
+    graph's own when the parent is the static scene, unknown, or unseen at ``index``."""
+    from kinograph.kinematics import se3
+
+    o, a = np.asarray(joint.origin, float), np.asarray(joint.axis, float)
+    par, ch = tracks.get(joint.parent), tracks.get(joint.child)
+    if par is None or ch is None or par.orientations is None or not par.valid[index]:
+        return o, a
+    both = np.flatnonzero(par.valid & ch.valid)
+    if not len(both) or both[0] == index:
+        return o, a
+    f = both[0]
+    # M = P(index) P(f)^-1, applied to the origin (a point) and the axis (a direction)
+    ip, iq = se3.invert(par.positions[f], par.orientations[f])
+    mp, mq = se3.compose(par.positions[index], par.orientations[index], ip, iq)
+    return mp + se3.rotate(mq, o), se3.rotate(mq, a)
+
+
 def _free_spot(taken: list[tuple[int, int, int, int]], x: int, y: int, w: int, h: int, height: int) -> tuple[int, int]:
     """(x, y) moved down, a line at a time, until the text box misses every box already drawn."""
     for _ in range(20):
@@ -50,12 +72,12 @@ def overlay_image(demo, perception, graph: KinematicGraph, axis_length: float = 
     taken: list[tuple[int, int, int, int]] = []
     colour = {p.name: PALETTE[i % len(PALETTE)] for i, p in enumerate(perception.parts)}
     cam = demo.camera
+    tracks = perception.tracks()
     for j in graph.joints:
         if j.type == "rigid":
             continue
         c = colour.get(j.child, (255, 255, 255))
-        o = np.asarray(j.origin, float)
-        a = np.asarray(j.axis, float)
+        o, a = axis_at(j, tracks, index)
         if j.type == "revolute":
             p0, p1 = _project(cam, o - axis_length * a), _project(cam, o + axis_length * a)
             if p0 and p1:
