@@ -352,3 +352,15 @@ def test_the_whole_object_is_no_part():
     got = parse_caption("A person moves the object. The lid rotates about its hinge and back.")
     assert [(v.noun, v.verb) for v in got] == [("lid", "rotate")]
     assert [(v.noun, v.verb) for v in parse_caption("A person moves the model and the lid rotates.")] == [("lid", "rotate")]
+
+
+@pytest.mark.parametrize("caption, expected", [
+    ("The drawer does not rotate; it slides out.", [("drawer", "slide")]),
+    ("The door doesn't slide, it swings open.", [("door", "swing")]),
+    ("The lid never slides but rotates.", [("lid", "rotate")]),
+])
+def test_a_negated_verb_is_no_evidence(caption, expected):
+    """'does not rotate' gave the drawer a rotation."""
+    from kinograph.language.parsing import parse_caption
+
+    assert [(v.noun, v.verb) for v in parse_caption(caption)] == expected

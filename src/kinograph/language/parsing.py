@@ -447,6 +447,8 @@ def _extract(doc: Any) -> list[VerbNoun]:
         verb = an.lemma(t)
         if not verb.isalpha():
             continue
+        if any(c.dep_ == "neg" for c in t.children):
+            continue  # "the drawer does not rotate", "it never slides": no evidence for that motion
         targets, patient = an.targets_and_role(t)
         sent = an.sent_of.get(t.i, 0)
         whole = [n for n in targets if n.text.lower() in _WHOLE_OBJECT]
