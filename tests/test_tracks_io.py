@@ -234,3 +234,9 @@ def test_na_in_a_csv_says_how_to_write_an_unseen_pose(tmp_path):
     (tmp_path / "a.csv").write_text("x,y,z\n0,0,0\nNA,NA,NA\n0,0,1\n0,0,2\n")
     with pytest.raises(InputError, match=r"a\.csv:3: not a number .* \(write an unseen pose as nan or empty fields\)"):
         read_track(tmp_path / "a.csv")
+
+
+def test_a_whole_perception_json_says_where_its_tracks_are(tmp_path):
+    (tmp_path / "perception.json").write_text(json.dumps({"parts": [{"track": {"positions": [[0, 0, 0]] * 3}}]}))
+    with pytest.raises(InputError, match=r"no 'positions' \(kinograph perceive's perception.json holds several"):
+        read_track(tmp_path / "perception.json")

@@ -141,7 +141,9 @@ def _parse_json(path: Path, text: str):
     ts = None
     if isinstance(data, dict):
         if "positions" not in data:
-            raise InputError(f"{path}: JSON object has no 'positions'")
+            hint = (" (kinograph perceive's perception.json holds several: each parts[i].track is a track)"
+                    if "parts" in data else "")
+            raise InputError(f"{path}: JSON object has no 'positions'{hint}")
         pos = data["positions"]
         ori = data.get("orientations")
         ts = data.get("timestamps")
