@@ -353,3 +353,42 @@ def test_a_part_is_not_named_by_a_group_its_joint_contradicts():
     # a caption that names only the contradicting part names nothing
     r2 = fuse(tracks, mentions[1:])
     assert caption_names(r2, tracks) == {}
+
+
+@pytest.mark.parametrize("cap", ["The seat swivels and the backrest tilts.", "The seat swivels."])
+def test_the_verbs_axes_name_the_parts_whatever_the_order(cap):
+    """QA: "The seat swivels and the backrest tilts." (the backrest had moved first) named the
+    seat link 'backrest' by the narration's order, and "The seat swivels." put 'seat' on the
+    backrest. A swivel turns about the vertical, a tilt about a horizontal axis."""
+    from kinograph.kinematics import FitConfig
+
+    tr = _chair(recline_first=True)
+    up = FusionConfig(fit=FitConfig(up=(0.0, -1.0, 0.0)))  # OpenCV: y points down
+    r = fuse(tr, cap, "dictionary", up)
+    want = {"seat": "part1", "backrest": "part2"} if "backrest" in cap else {"seat": "part1"}
+    assert r.assignment == want, r.assignment
+    if "backrest" in cap:  # the premise: by the narration's order alone the names swap
+        assert fuse(tr, cap, "dictionary").assignment == {"seat": "part2", "backrest": "part1"}
+
+
+def test_top_and_bottom_name_the_higher_and_the_lower_part():
+    """QA: "The top drawer slides out." named the lower of two drawers (both prismatic: the
+    evidence cannot tell them apart)."""
+    from kinograph.kinematics import FitConfig
+
+    n = 120
+    rng = np.random.default_rng(1)
+    t = np.linspace(0, 1, n)
+    low = np.clip(3 * t - 0.2, 0, 1) * 0.3
+    high = np.clip(3 * t - 1.6, 0, 1) * 0.3
+    mk = lambda y, d: PoseTrack(np.c_[np.zeros(n), np.full(n, y), 2.0 - d] + rng.normal(0, 0.002, (n, 3)),  # noqa: E731
+                                np.tile([0.0, 0, 0, 1], (n, 1)))
+    tr = {"world": _static("world", n), "part1": mk(0.25, low), "part2": mk(-0.05, high)}  # part2 is higher (y down)
+    cfg = FusionConfig(fit=FitConfig(up=(0.0, -1.0, 0.0)))
+    for cap, want in (("The top drawer slides out.", {"top drawer": "part2"}),
+                      ("The bottom drawer slides out.", {"bottom drawer": "part1"}),
+                      ("The top drawer is pulled out, then the bottom drawer is pulled out.", None)):
+        r = fuse(tr, cap, "dictionary", cfg)
+        if want is None:  # told in the wrong order: the heights still decide
+            want = {"top drawer": "part2", "bottom drawer": "part1"}
+        assert r.assignment == want, (cap, r.assignment)

@@ -74,7 +74,9 @@ class FusionConfig:
     background: names of the static part (never a mention target; the vision pipeline and ground
     truth call it ``world``). max_assignments: refuse
     alignment problems larger than this. order_tolerance: assignments whose total BICs are this close
-    (the evidence cannot tell them apart) are ranked by how well the caption's order of parts
+    (the evidence cannot tell them apart) are ranked by how well the verbs' axes agree with the
+    joints' (:data:`VERTICAL_VERBS`, :data:`HORIZONTAL_VERBS`) and the nouns' heights with the
+    parts' (:data:`HIGH_WORDS`, :data:`LOW_WORDS`), then by how well the caption's order of parts
     matches the order in which they moved. min_revolute_sweep (rad): a revolute fit that sweeps
     less than this is a straight line seen as an arc of huge radius — vision cannot tell it from
     a translation, so the caption may not choose it over prismatic (its lingual term is the
@@ -354,8 +356,9 @@ def caption_names(result: FusionResult, tracks: dict[str, PoseTrack], agree: flo
     informative verb; vision keeps it prismatic). A group names its part only if its verbs do not
     argue against the part's joint type by more than ``agree`` log units; a moving part left
     unnamed so takes, in the order the parts moved (:func:`motion_midpoint`), the first group in
-    the caption's order that is not placed and whose verbs allow its type. Groups without a noun
-    name nothing."""
+    the caption's order that the assignment did not place at all and whose verbs allow its type
+    (a group taken off the part it was placed on names no other: QA's "top drawer", placed on a
+    revolute part, then named a spurious prismatic one). Groups without a noun name nothing."""
     joint = {j.child: j for j in result.graph.joints}
     groups = {g.key: g for g in result.groups if not g.key.startswith("<")}
 
@@ -365,7 +368,7 @@ def caption_names(result: FusionResult, tracks: dict[str, PoseTrack], agree: flo
 
     names = {p: k for k, p in result.assignment.items() if k in groups and allows(groups[k], p)}
     free = [p for p, j in joint.items() if p not in names and j.type in MOVING and p in tracks and j.parent in tracks]
-    unused = [g for k, g in groups.items() if k not in names.values()]
+    unused = [g for k, g in groups.items() if k not in result.assignment]
     if free and unused:
         when = {p: motion_midpoint(tracks[p].relative_to(tracks[joint[p].parent])) for p in free}
         for p in sorted(free, key=lambda p: (when[p] is None, when[p] or 0.0)):
@@ -374,6 +377,100 @@ def caption_names(result: FusionResult, tracks: dict[str, PoseTrack], agree: flo
                 names[p] = g.key
                 unused.remove(g)
     return names
+
+
+# Verbs that say which way a joint's axis lies relative to gravity (the scene's vertical,
+# FitConfig.up): a swivel turns about a vertical axis and a lift moves along one; a tilt, recline
+# or lean turns about a horizontal axis. ("rotate", "turn", "spin", "slide" say neither.)
+VERTICAL_VERBS = frozenset({"swivel", "lift", "raise", "lower", "rise", "elevate"})
+HORIZONTAL_VERBS = frozenset({"tilt", "recline", "lean", "tip", "incline"})
+_AXIS_COS = math.cos(math.radians(30.0))  # within 30° of vertical / of horizontal
+
+
+def _axis_agreement(ass: dict[str, NounGroup], scored: dict, child: dict[tuple[str, str], str],
+                    sels: dict[tuple[str, str], Selection], tracks: dict[str, PoseTrack], up) -> int:
+    """How far an assignment's verbs agree with its joints' axes: per mention whose verb says
+    vertical or horizontal, +1 when its part's joint (to its parent in the tree) has its axis that
+    way (within 30°), −1 when the other way; 0 without a known vertical. "The seat swivels and
+    the backrest tilts" names the office chair's parts whichever order they moved in."""
+    if up is None or isinstance(up, str):
+        return 0
+    from kinograph.kinematics.structure import _to_frame
+
+    u = np.asarray(up, float)
+    u = u / np.linalg.norm(u)
+    score = 0
+    for pair, c in child.items():
+        g = ass.get(c)
+        if g is None:
+            continue
+        a, b = pair if pair in sels else pair[::-1]
+        t = scored[pair][3] if pair in scored else scored[(a, b)][3]
+        if t not in MOVING:
+            continue
+        # the pair's model is b relative to a, its axis in a's frame (whichever is the tree's
+        # child); a line, so its sign does not matter here
+        axis = np.asarray(sels[(a, b)].models[t].axis, float)
+        axis, _ = _to_frame(tracks[a], tracks[a].valid & tracks[b].valid, axis, np.zeros(3))
+        cosv = abs(float(np.dot(axis, u))) / max(float(np.linalg.norm(axis)), 1e-12)
+        way = "vertical" if cosv >= _AXIS_COS else "horizontal" if cosv <= 0.5 else None  # 0.5 = sin 30°
+        for mm in g.mentions:
+            hint = "vertical" if mm.verb in VERTICAL_VERBS else "horizontal" if mm.verb in HORIZONTAL_VERBS else None
+            if hint is not None and way is not None:
+                score += 1 if hint == way else -1
+    return score
+
+
+HIGH_WORDS = frozenset({"top", "upper", "higher", "uppermost", "topmost"})
+LOW_WORDS = frozenset({"bottom", "lower", "lowest", "bottommost"})
+
+
+def _height_agreement(ass: dict[str, NounGroup], targets: list[str], tracks: dict[str, PoseTrack], up) -> int:
+    """Each part named high ("top drawer") or low ("bottom drawer"), against every other moving
+    part: +1 when it is on that side along the vertical (reference points at their first seen
+    frames), −1 when on the other; 0 without a known vertical. So "the top drawer slides out"
+    names the higher of two drawers."""
+    if up is None or isinstance(up, str):
+        return 0
+    u = np.asarray(up, float)
+    u = u / np.linalg.norm(u)
+
+    def height(p: str) -> float | None:
+        tr = tracks.get(p)
+        seen = np.flatnonzero(tr.valid) if tr is not None else []
+        return float(np.dot(tr.positions[seen[0]], u)) if len(seen) else None
+
+    score = 0
+    for p, g in ass.items():
+        w = set(g.key.lower().split())
+        level = 1 if w & HIGH_WORDS and not w & LOW_WORDS else -1 if w & LOW_WORDS and not w & HIGH_WORDS else 0
+        hp = height(p) if level else None
+        if hp is None:
+            continue
+        for o in targets:
+            ho = height(o) if o != p else None
+            if ho is not None and ho != hp:
+                score += 1 if (hp > ho) == (level > 0) else -1
+    return score
+
+
+def name_notes(result: FusionResult, names: dict[str, str]) -> list[str]:
+    """Where the link names (:func:`caption_names`) differ from the assignment the caption report
+    describes, one line each saying why."""
+    joint = {j.child: j for j in result.graph.joints}
+    out = []
+    for key, part in result.assignment.items():
+        if key.startswith("<") or names.get(part) == key:
+            continue
+        j = joint.get(part)
+        out.append(f"'{key}' does not name {part}'s link: its verbs argue against {part}'s "
+                   f"{j.type if j else 'joint'}" + (" joint" if j else ""))
+    for part, key in names.items():
+        if result.assignment.get(key) != part:
+            j = joint.get(part)
+            out.append(f"{part}'s link is named '{key}': not placed by the alignment, but its verbs allow "
+                       f"{part}'s {j.type if j else ''} joint".replace("  ", " "))
+    return out
 
 
 def _narration_agreement(ass: dict[str, NounGroup], child: dict[tuple[str, str], str], order: dict[str, int],
@@ -473,10 +570,12 @@ def fuse(
         midpoints: dict[tuple[str, str], float | None] = {}
         ranked = []
         for rank, total, ass in near:
-            _, _, child = _tree_with_child_groups(parts, sels, ass, config, cache)
-            ranked.append((-_narration_agreement(ass, child, order, tracks, midpoints), total, ass))
-        ranked.sort(key=lambda r: (r[0], r[1]))
-        ass = ranked[0][2]
+            sc, _, child = _tree_with_child_groups(parts, sels, ass, config, cache)
+            axes = (_axis_agreement(ass, sc, child, sels, tracks, config.fit.up)
+                    + _height_agreement(ass, targets, tracks, config.fit.up))
+            ranked.append((-axes, -_narration_agreement(ass, child, order, tracks, midpoints), total, ass))
+        ranked.sort(key=lambda r: r[:3])
+        ass = ranked[0][3]
     else:
         ass = near[0][2]  # the lowest total of the pool, alone within the tolerance
     scored, total, child = _tree_with_child_groups(parts, sels, ass, config, cache)
@@ -529,7 +628,7 @@ def caption_report(result: FusionResult) -> list[str]:
     lines = []
     for g in result.groups:
         verbs = ", ".join(dict.fromkeys(m.verb for m in g.mentions))
-        name = f"'{g.key}'" if g.key else "(no noun)"
+        name = f"'{g.key}'" if g.key and not g.key.startswith("<") else "(no noun)"
         moving = {t: v for t, v in g.lingual.items() if t in MOVING}
         pref = max(moving, key=moving.get) if g.informative and moving else None
         said = f"{name} ({verbs} → {pref})" if pref else f"{name} ({verbs}: no type)"

@@ -158,7 +158,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
     from kinograph.export.urdf import link_names
     from kinograph.export.overlay import overlay_png
     from kinograph.export.replay import replay_summary
-    from kinograph.fusion import caption_names, caption_report
+    from kinograph.fusion import caption_names, caption_report, name_notes
     from kinograph.cli.checks import check_input_dir, check_output_dir
     from kinograph.io.atomic import output_dir, write_bytes
     from kinograph.io.demo import Demo
@@ -199,6 +199,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
         # unless its verbs contradict the joint (fusion.caption_names)
         labels = caption_names(result.fusion, result.perception.tracks()) if captioned else {}
         extra["urdf_links"] = link_names(graph, labels)
+        extra["link_name_notes"] = name_notes(result.fusion, labels) if captioned else []
         write_urdf(tmp / "model.urdf", graph, name=demo_path.resolve().name, labels=labels)
         replay = replay_summary(tmp / "model.urdf", graph, result.perception.tracks(), labels)
         extra["urdf_replay_error"] = replay
@@ -228,6 +229,8 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
         named = {p: n for p, n in extra["urdf_links"].items() if n != p}
         if named:  # the table says part1, part2; the URDF's links are the caption's nouns
             console.print("URDF links: " + ", ".join(f"{p} → {n}" for p, n in named.items()), markup=False)
+        for line in extra.get("link_name_notes", []):
+            console.print(f"  {line}", markup=False)
         console.print(f"wrote {out}/graph.json, {out}/model.urdf, {out}/overlay.png")
     return demo, result
 
