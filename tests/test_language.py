@@ -337,6 +337,10 @@ def test_emphasis_capitals_and_punctuation_runs(caption, expected):
      [("frame", "push"), ("front wheel", "spin"), ("back wheel", "spin")]),
     ("The person pushes the frame and the front wheel and the back wheel spin.",
      [("frame", "push"), ("front wheel", "push"), ("back wheel", "spin")]),  # (the front wheel's verb: not yet)
+    # QA (session 13): a plural subject's base form at the root; a clause after a time word
+    ("The wheels spin.", [("wheels", "spin")]),
+    ("The seat swivels after the backrest tilts.", [("seat", "swivel"), ("backrest", "tilt")]),
+    ("The door closes after the lid spins.", [("door", "close"), ("lid", "spin")]),
 ])
 def test_small_clauses_and_verbs_tagged_as_nouns(caption, expected):
     from kinograph.language.parsing import parse_caption

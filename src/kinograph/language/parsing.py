@@ -39,6 +39,7 @@ _ARG_DEPS = {"dobj", "obj", "pobj", "attr", "appos", "dative", "oprd", "npadvmod
 _MOD_DEPS = {"compound", "amod", "nmod", "nummod"}
 _INHERIT_DEPS = {"conj", "xcomp", "ccomp", "acomp", "oprd", "advcl", "dep"}
 _NOUN_TAGS = {"NN", "NNS", "NNP", "NNPS"}
+_TIME_PREPOSITIONS = {"after", "before", "while", "until", "till", "once", "as", "when"}
 _LIGHT_LEMMAS = {"be", "have", "do"}
 # Words the tagger turns into nouns at the end of a phrase ("turns the dial *clockwise*", "slides
 # the window *open*"): when such a "noun" has a noun compound on its left, that compound is the part.
@@ -193,6 +194,10 @@ class _Analysis:
             # noun compounded onto the verb, the clause ending there)
             if t.dep_ == "conj" and low in self.wl.motion_verbs and self._clause_end_after_compound(t):
                 return low
+            # "The wheels spin.": a plural noun compounded onto the verb at the root
+            if (t.dep_ == "ROOT" and low in self.wl.motion_verbs and self._clause_end_after_compound(t)
+                    and self.doc[t.i - 1].tag_ in ("NNS", "NNPS")):
+                return low
             return None
         from lemminflect import getLemma
 
@@ -202,6 +207,11 @@ class _Analysis:
         lemma = cands[0]
         if lemma == low or lemma not in self.wl.motion_verbs:
             return None
+        if t.dep_ == "pobj" and t.head.text.lower() in _TIME_PREPOSITIONS and (
+                self._clause_end_after_compound(t) or (self._adjective_noun_before(t) and self._clause_ends_after(t))):
+            # "the seat swivels after the backrest tilts": a clause after a time word parsed as
+            # its object, the subject compounded onto the verb (or an unknown noun tagged ADJ)
+            return lemma
         if t.dep_ not in _ARG_DEPS and self._clause_end_after_compound(t):
             # "... and the lid spins.", "the base swivels and then ...": a clause "DET NOUN VERB-s"
             # ending there, parsed as one noun phrase whose head is the verb
@@ -251,6 +261,13 @@ class _Analysis:
         prev = t.nbor(-1) if t.i > 0 else None
         return prev is not None and prev.pos_ == "ADJ" and prev.i > 0 and prev.nbor(-1).pos_ == "DET"
 
+    def _clause_ends_after(self, t: Any) -> bool:
+        """The sentence or the text ends after ``t``, or a conjunction, "then", "while" or a
+        punctuation mark follows it."""
+        nxt = self.doc[t.i + 1] if t.i + 1 < len(self.doc) else None
+        return (nxt is None or nxt.is_punct or nxt.pos_ in ("CCONJ", "SCONJ")
+                or nxt.text.lower() in ("then", "while", "as", "slowly", "quickly"))
+
     def _clause_end_after_compound(self, t: Any) -> bool:
         """``t`` follows a noun compounded onto it ("lid spins") and ends a clause: the sentence
         or the text ends, or a conjunction, "then", "while" or a punctuation mark follows."""
@@ -259,9 +276,7 @@ class _Analysis:
         prev = self.doc[t.i - 1]
         if not (prev.dep_ == "compound" and prev.head.i == t.i and (prev.pos_ in ("NOUN", "PROPN") or prev.tag_ in _NOUN_TAGS)):
             return False
-        nxt = self.doc[t.i + 1] if t.i + 1 < len(self.doc) else None
-        return (nxt is None or nxt.is_punct or nxt.pos_ in ("CCONJ", "SCONJ")
-                or nxt.text.lower() in ("then", "while", "as", "slowly", "quickly"))
+        return self._clause_ends_after(t)
 
     def is_verb(self, t: Any) -> bool:
         if t.i in self.repaired:
