@@ -348,13 +348,15 @@ def motion_midpoint(rel: PoseTrack, window: int = 9) -> float | None:
     return float(idx[int(np.argmax(s >= 0.5))])
 
 
-def caption_names(result: FusionResult, tracks: dict[str, PoseTrack], agree: float = 1.0) -> dict[str, str]:
+def caption_names(result: FusionResult, tracks: dict[str, PoseTrack], agree: float = math.log(10.0)) -> dict[str, str]:
     """part -> the caption's noun for it: the names of the URDF links (``learn``) and of the parts
     in the overlay. The assignment places every placeable group (module docstring, 2.), so with
     more groups than parts a part can get a group its joint contradicts: the bicycle frame, the
     one part vision found, pushed straight, gets "the front wheel turns" (the caption's only
     informative verb; vision keeps it prismatic). A group names its part only if its verbs do not
-    argue against the part's joint type by more than ``agree`` log units; a moving part left
+    argue against the part's joint type by more than ``agree`` log units (10 : 1; a soft
+    grounder's mild preference for the other type keeps the name: "the chair is pushed" still
+    names the swivelling chair); a moving part left
     unnamed so takes, in the order the parts moved (:func:`motion_midpoint`), the first group in
     the caption's order that the assignment did not place at all and whose verbs allow its type
     (a group taken off the part it was placed on names no other: QA's "top drawer", placed on a
