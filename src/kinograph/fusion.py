@@ -353,10 +353,12 @@ def caption_names(result: FusionResult, tracks: dict[str, PoseTrack], agree: flo
     in the overlay. The assignment places every placeable group (module docstring, 2.), so with
     more groups than parts a part can get a group its joint contradicts: the bicycle frame, the
     one part vision found, pushed straight, gets "the front wheel turns" (the caption's only
-    informative verb; vision keeps it prismatic). A group names its part only if its verbs do not
-    argue against the part's joint type by more than ``agree`` log units (10 : 1; a soft
-    grounder's mild preference for the other type keeps the name: "the chair is pushed" still
-    names the swivelling chair); a moving part left
+    informative verb; vision keeps it prismatic). A group does not name its part when its verbs
+    argue against the part's joint type by more than ``agree`` log units (10 : 1), nor, when the
+    caption named more groups than there are moving parts (so placing it was forced), when they
+    prefer the other moving type at all; a soft grounder's mild preference for the other type on
+    a part no other group could take keeps the name ("the chair is pushed" still names the
+    swivelling chair). A moving part left
     unnamed so takes, in the order the parts moved (:func:`motion_midpoint`), the first group in
     the caption's order that the assignment did not place at all and whose verbs allow its type
     (a group taken off the part it was placed on names no other: QA's "top drawer", placed on a
@@ -364,9 +366,15 @@ def caption_names(result: FusionResult, tracks: dict[str, PoseTrack], agree: flo
     joint = {j.child: j for j in result.graph.joints}
     groups = {g.key: g for g in result.groups if not g.key.startswith("<")}
 
+    targets = {p for p, j in joint.items() if j.type in MOVING}
+    forced = len([g for g in result.groups if g.informative]) > len(targets)
+
     def allows(g: NounGroup, part: str) -> bool:
         j = joint.get(part)
-        return j is None or j.type not in MOVING or g.lingual.get(j.type, 0.0) >= -agree
+        if j is None or j.type not in MOVING:
+            return True
+        ll = g.lingual.get(j.type, 0.0)
+        return ll >= -agree and not (forced and ll < 0.0)
 
     names = {p: k for k, p in result.assignment.items() if k in groups and allows(groups[k], p)}
     free = [p for p, j in joint.items() if p not in names and j.type in MOVING and p in tracks and j.parent in tracks]
