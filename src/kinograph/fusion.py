@@ -21,7 +21,10 @@ Given the part tracks (vision, D_v) and the caption's Mentions (language, D_l):
    placed (otherwise a caption that contradicts vision would simply be left out); with more groups
    than parts, an assignment placing more *informative* groups (a verb that prefers a type) wins
    over one that places an uninformative group instead (else "pulls the handle" would let the
-   part escape "the door rotates"); then one placing more *patients* (parts the verb acts on,
+   part escape "the door rotates"); then one whose words agree better with the geometry (a verb
+   saying its axis is vertical — swivel, lift, raise, lower — or horizontal — tilt, recline, lean,
+   tip — against the joint's axis and the scene's vertical; a noun named high or low — top,
+   upper / bottom, lower — against the parts' heights); then one placing more *patients* (parts the verb acts on,
    "pushes the frame", over subjects of an intransitive motion, "the front wheel rotates": the
    demonstrator moves them, so vision sees them move — and the choice would otherwise follow
    vision's preferred type, so the caption could never correct it).
@@ -74,10 +77,9 @@ class FusionConfig:
     background: names of the static part (never a mention target; the vision pipeline and ground
     truth call it ``world``). max_assignments: refuse
     alignment problems larger than this. order_tolerance: assignments whose total BICs are this close
-    (the evidence cannot tell them apart) are ranked by how well the verbs' axes agree with the
-    joints' (:data:`VERTICAL_VERBS`, :data:`HORIZONTAL_VERBS`) and the nouns' heights with the
-    parts' (:data:`HIGH_WORDS`, :data:`LOW_WORDS`), then by how well the caption's order of parts
-    matches the order in which they moved. min_revolute_sweep (rad): a revolute fit that sweeps
+    (the evidence cannot tell them apart) are ranked by how well the caption's order of parts
+    matches the order in which they moved (before that, assignments are ranked by what the words
+    say about the geometry: module docstring, 2.). min_revolute_sweep (rad): a revolute fit that sweeps
     less than this is a straight line seen as an arc of huge radius — vision cannot tell it from
     a translation, so the caption may not choose it over prismatic (its lingual term is the
     prismatic one; "drag the chair" read as a rotation cannot bend a straight path)."""
@@ -355,8 +357,8 @@ def caption_names(result: FusionResult, tracks: dict[str, PoseTrack], agree: flo
     one part vision found, pushed straight, gets "the front wheel turns" (the caption's only
     informative verb; vision keeps it prismatic). A group does not name its part when its verbs
     argue against the part's joint type by more than ``agree`` log units (10 : 1), nor, when the
-    caption named more groups than there are moving parts (so placing it was forced), when they
-    prefer the other moving type at all; a soft grounder's mild preference for the other type on
+    caption named more groups than there are moving parts (so placing it was forced), by more than
+    2 : 1; a soft grounder's mild preference for the other type on
     a part no other group could take keeps the name ("the chair is pushed" still names the
     swivelling chair). A moving part left
     unnamed so takes, in the order the parts moved (:func:`motion_midpoint`), the first group in
@@ -374,7 +376,7 @@ def caption_names(result: FusionResult, tracks: dict[str, PoseTrack], agree: flo
         if j is None or j.type not in MOVING:
             return True
         ll = g.lingual.get(j.type, 0.0)
-        return ll >= -agree and not (forced and ll < 0.0)
+        return ll >= -agree and not (forced and ll < -math.log(2.0))
 
     names = {p: k for k, p in result.assignment.items() if k in groups and allows(groups[k], p)}
     free = [p for p, j in joint.items() if p not in names and j.type in MOVING and p in tracks and j.parent in tracks]
@@ -560,14 +562,20 @@ def fuse(
     cache: dict = {}  # pair scores by (pair, groups): assignments share most of them
     for ass in _assignments(groups, targets):
         tried += 1
-        _, total, _ = _tree_with_child_groups(parts, sels, ass, config, cache)
+        sc, total, child = _tree_with_child_groups(parts, sels, ass, config, cache)
+        # what the words say about the geometry: verbs' axes, nouns' heights (see below)
+        geometry = (_axis_agreement(ass, sc, child, sels, tracks, config.fit.up)
+                    + _height_agreement(ass, targets, tracks, config.fit.up))
         # more groups than parts: an assignment that leaves an informative group out for an
         # uninformative one ("pulls the handle" 0.5/0.5 instead of "the door rotates") would
         # escape the caption — place as many informative groups as possible; then as many
         # patients as possible (the parts the demonstrator moves, which vision sees moving and
         # tracks: "pushes the frame" before "the wheel rotates" — else the caption's choice
-        # would follow vision's type and never correct it); then lowest BIC
-        rank = (sum(g.informative for g in ass.values()), sum(g.patient for g in ass.values()))
+        # would follow vision's type and never correct it) — unless the words' geometry tells
+        # which group is which part ("the seat spins, and the backrest is reclined" with only the
+        # swivelling seat found: the reclined backrest is the patient, but a recline is about a
+        # horizontal axis); then lowest BIC
+        rank = (sum(g.informative for g in ass.values()), geometry, sum(g.patient for g in ass.values()))
         results.append((rank, total, ass))
     top = max(r[0] for r in results)
     pool = [r for r in results if r[0] == top]
@@ -580,12 +588,10 @@ def fuse(
         midpoints: dict[tuple[str, str], float | None] = {}
         ranked = []
         for rank, total, ass in near:
-            sc, _, child = _tree_with_child_groups(parts, sels, ass, config, cache)
-            axes = (_axis_agreement(ass, sc, child, sels, tracks, config.fit.up)
-                    + _height_agreement(ass, targets, tracks, config.fit.up))
-            ranked.append((-axes, -_narration_agreement(ass, child, order, tracks, midpoints), total, ass))
-        ranked.sort(key=lambda r: r[:3])
-        ass = ranked[0][3]
+            _, _, child = _tree_with_child_groups(parts, sels, ass, config, cache)
+            ranked.append((-_narration_agreement(ass, child, order, tracks, midpoints), total, ass))
+        ranked.sort(key=lambda r: r[:2])
+        ass = ranked[0][2]
     else:
         ass = near[0][2]  # the lowest total of the pool, alone within the tolerance
     scored, total, child = _tree_with_child_groups(parts, sels, ass, config, cache)
