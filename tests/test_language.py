@@ -341,6 +341,8 @@ def test_emphasis_capitals_and_punctuation_runs(caption, expected):
     ("The wheels spin.", [("wheels", "spin")]),
     ("The seat swivels after the backrest tilts.", [("seat", "swivel"), ("backrest", "tilt")]),
     ("The door closes after the lid spins.", [("door", "close"), ("lid", "spin")]),
+    ("She leans the backrest back and then turns the seat.", [("backrest", "lean"), ("seat", "turn")]),
+    ("She leans on the table and opens the drawer.", [("drawer", "open")]),
 ])
 def test_small_clauses_and_verbs_tagged_as_nouns(caption, expected):
     from kinograph.language.parsing import parse_caption

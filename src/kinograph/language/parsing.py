@@ -39,6 +39,8 @@ _ARG_DEPS = {"dobj", "obj", "pobj", "attr", "appos", "dative", "oprd", "npadvmod
 _MOD_DEPS = {"compound", "amod", "nmod", "nummod"}
 _INHERIT_DEPS = {"conj", "xcomp", "ccomp", "acomp", "oprd", "advcl", "dep"}
 _NOUN_TAGS = {"NN", "NNS", "NNP", "NNPS"}
+# non-motion verbs that move what they act on when they have an object
+_TRANSITIVE_MOTION = {"lean"}
 _TIME_PREPOSITIONS = {"after", "before", "while", "until", "till", "once", "as", "when"}
 _LIGHT_LEMMAS = {"be", "have", "do"}
 # Words the tagger turns into nouns at the end of a phrase ("turns the dial *clockwise*", "slides
@@ -293,7 +295,12 @@ class _Analysis:
         return t.lemma_.lower()
 
     def is_motion_verb(self, t: Any) -> bool:
-        return self.is_verb(t) and self.lemma(t) not in self.wl.non_motion_verbs
+        if not self.is_verb(t):
+            return False
+        lemma = self.lemma(t)
+        if lemma in _TRANSITIVE_MOTION and any(c.dep_ == "dobj" for c in t.children):
+            return True  # "she leans the backrest back" (but "she leans on the table")
+        return lemma not in self.wl.non_motion_verbs
 
     # --- nouns ------------------------------------------------------------------------------
     def _is_noun(self, t: Any) -> bool:
