@@ -367,7 +367,7 @@ class _Model:
 
     def finalize(self, prm, q, P, Q, q0=None):
         """Re-zero q at ``q0``, the configuration at the start of the track in the current
-        parametrisation (:func:`_start`; default: the first observation's), orient the axis; return
+        parametrisation (:func:`_stray_start`; default: the first observation's), orient the axis; return
         (prm, q, axis, origin, extras)."""
         raise NotImplementedError
 
