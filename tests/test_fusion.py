@@ -225,7 +225,9 @@ def test_caption_report_says_what_the_caption_did(arc_tracks, arc_sels):
     flip = report("The door rotates.")
     assert len(flip) == 1 and flip[0].startswith("'door' (rotate → revolute) → part1 (joint to background): the caption made it revolute "
                                                  "(vision alone preferred prismatic by ")
-    assert report("The drawer slides out.") == ["'drawer' (slide → prismatic) → part1 (joint to background): agrees with vision (prismatic)"]
+    # hard/GloVe reads 'slide' as ambiguous; the noun 'drawer' says prismatic
+    assert report("The drawer slides out.") == ["'drawer' (slide → prismatic by the noun; 'slide' alone is ambiguous) → part1 "
+                                                 "(joint to background): agrees with vision (prismatic)"]
     assert report("The cat sleeps.") == ["'cat' (sleep: no type) → part1 (joint to background): says nothing about the type; vision chose prismatic"]
     assert report("A man stands next to the cabinet.") == []  # no mention at all
     many = report("The drawer slides out, the lid spins and the door rotates.")
@@ -392,3 +394,18 @@ def test_top_and_bottom_name_the_higher_and_the_lower_part():
         if want is None:  # told in the wrong order: the heights still decide
             want = {"top drawer": "part2", "bottom drawer": "part1"}
         assert r.assignment == want, (cap, r.assignment)
+
+
+def test_the_report_says_when_the_noun_decided_the_type():
+    """QA: "The backrest slides back." was reported as 'backrest' (slide → revolute), crediting
+    the verb with the type the noun gave."""
+    from kinograph.fusion import caption_report
+
+    n = 60
+    ang = np.radians(np.linspace(0, 30, n))
+    tr = {"world": _static("world", n),
+          "part1": PoseTrack(np.c_[0.3 * np.cos(ang), 0.3 * np.sin(ang), np.full(n, 2.0)],
+                             np.c_[np.zeros((n, 2)), np.sin(ang / 2), np.cos(ang / 2)])}
+    line = caption_report(fuse(tr, "The backrest slides back."))[0]
+    assert "(slide → revolute by the noun; 'slide' alone is ambiguous)" in line, line
+    assert "by the noun" not in caption_report(fuse(tr, "The door rotates."))[0]

@@ -185,7 +185,7 @@ def test_mention_is_frozen_and_serialisable():
     with pytest.raises(dataclasses.FrozenInstanceError):
         m.verb = "slide"  # type: ignore[misc]
     d = m.to_dict()
-    assert set(d) == {"noun", "head", "verb", "type", "p", "patient"} and set(d["p"]) == {"prismatic", "revolute"}
+    assert set(d) == {"noun", "head", "verb", "type", "p", "patient", "verb_type"} and set(d["p"]) == {"prismatic", "revolute"}
     assert d["patient"] is False  # the lid moves on its own in this sentence
 
 

@@ -26,7 +26,7 @@ def test_ground_json(capsys):
     assert [(m["head"], m["verb"], m["type"]) for m in d["mentions"]] == [("drawer", "pull", "prismatic"), ("lid", "rotate", "revolute")]
     assert [m["patient"] for m in d["mentions"]] == [True, False]  # "is pulled out": passive; "rotates": intransitive
     for m in d["mentions"]:
-        assert set(m) == {"noun", "head", "verb", "type", "p", "patient"}
+        assert set(m) == {"noun", "head", "verb", "type", "p", "patient", "verb_type"}
         assert m["p"]["prismatic"] + m["p"]["revolute"] == pytest.approx(1.0)
 
 

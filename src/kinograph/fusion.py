@@ -648,6 +648,12 @@ def caption_report(result: FusionResult) -> list[str]:
         moving = {t: v for t, v in g.lingual.items() if t in MOVING}
         pref = max(moving, key=moving.get) if g.informative and moving else None
         said = f"{name} ({verbs} → {pref})" if pref else f"{name} ({verbs}: no type)"
+        by_noun = [m for m in g.mentions if m.verb_type and m.verb_type != m.type]
+        if pref and by_noun and all(m.type == pref or m.type == "ambiguous" for m in by_noun):
+            alone = list(dict.fromkeys((m.verb, m.verb_type) for m in by_noun))
+            how = (f"'{alone[0][0]}' alone is {alone[0][1]}" if len(alone) == 1
+                   else "alone: " + ", ".join(f"'{v}' {t}" for v, t in alone))
+            said = f"{name} ({verbs} → {pref} by the noun; {how})"
         part = result.assignment.get(g.key)
         if part is None:
             lines.append(f"{said} not placed: the caption names more parts than vision found")

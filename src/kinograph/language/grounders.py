@@ -75,6 +75,8 @@ class Mention:
     sentence: 0-based sentence index in the caption.
     patient: the part is what the verb acts on (its object, or the subject of its passive), not
           the subject of an intransitive motion — see :class:`~kinograph.language.VerbNoun`.
+    verb_type: the grounder's decision on the verb alone ("" when not recorded); differs from
+          ``type`` where the noun's evidence changed it ("the backrest slides": prismatic → revolute).
     """
 
     noun: str
@@ -84,10 +86,11 @@ class Mention:
     p: Likelihood
     sentence: int = 0
     patient: bool = False
+    verb_type: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         return {"noun": self.noun, "head": self.head, "verb": self.verb, "type": self.type, "p": self.p.to_dict(),
-                "patient": self.patient}
+                "patient": self.patient, "verb_type": self.verb_type or self.type}
 
 
 def noun_evidence(head: str) -> Likelihood | None:
@@ -122,11 +125,12 @@ class Grounder:
 
     def mention(self, vn: VerbNoun, use_nouns: bool = True) -> Mention:
         p = self.verb_likelihood(vn.verb)
+        verb_type = self.decide(p)
         if use_nouns:
             ne = noun_evidence(vn.head)
             if ne is not None:
                 p = p.times(ne)
-        return Mention(vn.noun, vn.head, vn.verb, self.decide(p), p, vn.sentence, vn.patient)
+        return Mention(vn.noun, vn.head, vn.verb, self.decide(p), p, vn.sentence, vn.patient, verb_type)
 
     def describe(self) -> str:
         return self.name
