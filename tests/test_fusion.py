@@ -231,7 +231,8 @@ def test_caption_report_says_what_the_caption_did(arc_tracks, arc_sels):
     assert report("The cat sleeps.") == ["'cat' (sleep: no type) → part1 (joint to background): says nothing about the type; vision chose prismatic"]
     assert report("A man stands next to the cabinet.") == []  # no mention at all
     many = report("The drawer slides out, the lid spins and the door rotates.")
-    assert many[0] == "'drawer' (slide → prismatic) → part1 (joint to background): agrees with vision (prismatic)"
+    assert many[0] == ("'drawer' (slide → prismatic by the noun; 'slide' alone is ambiguous) → part1 (joint to background): "
+                       "agrees with vision (prismatic)")
     assert many[1:] == ["'lid' (spin → revolute) not placed: the caption names more parts than vision found",
                         "'door' (rotate → revolute) not placed: the caption names more parts than vision found"]
     tracks = {"background": _static(), "part1": _arc("part1", deg=90.0)}
