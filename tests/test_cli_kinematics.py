@@ -135,21 +135,16 @@ def test_structure_out_writes_graph_and_urdf_that_replay(tmp_path, cli):
     assert code == 2 and "not empty" in err
 
 
-def test_structure_refuses_tracks_that_do_not_overlap_in_time(tmp_path, cli):
-    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+@pytest.mark.parametrize("name, text, want", [
+    ("b.csv", "t,x,y,z\n100,0,0,0\n101,0,0,1\n102,0,0,2\n", ["b.csv: seen at only 0 of the instants", "overlap in time"]),
+    ("b.log", "0 0 0\n0 0 1\n0 0 2\n", ["b.log: has no times but", "a t column or none"]),
+])
+def test_structure_refuses_tracks_it_cannot_put_on_one_timeline(tmp_path, cli, name, text, want):
+    a, b = tmp_path / "a.csv", tmp_path / name
     a.write_text("t,x,y,z\n0,0,0,0\n1,0,0,1\n2,0,0,2\n")
-    b.write_text("t,x,y,z\n100,0,0,0\n101,0,0,1\n102,0,0,2\n")
+    b.write_text(text)
     code, _, err = cli(["structure", str(a), str(b)])
-    assert code == 2 and "b.csv: seen at only 0 of the instants" in err and "overlap in time" in err
-    assert len(err.strip().splitlines()) == 1
-
-
-def test_structure_refuses_tracks_with_and_without_times(tmp_path, cli):
-    a, b = tmp_path / "a.csv", tmp_path / "b.log"
-    a.write_text("t,x,y,z\n0,0,0,0\n1,0,0,1\n2,0,0,2\n")
-    b.write_text("0 0 0\n0 0 1\n0 0 2\n")
-    code, _, err = cli(["structure", str(a), str(b)])
-    assert code == 2 and "b.log: has no times but" in err and "a t column or none" in err
+    assert code == 2 and all(w in err for w in want) and len(err.strip().splitlines()) == 1, err
 
 
 def _hinge_and_slider(n=120, seed=3):
@@ -194,16 +189,21 @@ def test_structure_takes_tracks_on_different_clocks_and_with_gaps(tmp_path, cli)
     assert abs(abs(lid_j["axis"][2]) - 1) < 0.01
 
 
-def test_structure_on_one_clock_is_unchanged_by_synchronise(tmp_path, cli):
-    """Tracks that share their times (to 1 ms) are used as they are: no clock line."""
+def _world_and_lid(tmp_path, n: int, lid_name: str, lid_times, step: int = 1) -> list:
+    """world.csv (static, 30 Hz) and a lid file (every ``step``-th pose at ``lid_times``(t))."""
     from kinograph.types import PoseTrack
 
-    n = 60
     t = np.arange(n) / 30.0
     lid_p, lid_q, _, _ = _hinge_and_slider(n)
-    files = [tmp_path / "world.csv", tmp_path / "lid.csv"]
+    files = [tmp_path / "world.csv", tmp_path / lid_name]
     write_track(files[0], PoseTrack(np.zeros((n, 3)), np.tile([0.0, 0, 0, 1], (n, 1)), t, name="world"))
-    write_track(files[1], PoseTrack(lid_p, lid_q, t + 0.0004, name="lid"))
+    write_track(files[1], PoseTrack(lid_p[::step], lid_q[::step], lid_times(t)[::step], name="lid"))
+    return files
+
+
+def test_structure_on_one_clock_is_unchanged_by_synchronise(tmp_path, cli):
+    """Tracks that share their times (to 1 ms) are used as they are: no clock line."""
+    files = _world_and_lid(tmp_path, 60, "lid.csv", lambda t: t + 0.0004)
     code, out, err = cli(["structure", *map(str, files)])
     assert code == 0, err
     assert "different clocks" not in out and "revolute" in out
@@ -270,14 +270,7 @@ def test_structure_timeline_is_not_cut_to_the_clock_tracks_span(tmp_path, cli):
 
 
 def test_structure_refuses_a_track_with_times_in_another_unit(tmp_path, cli):
-    from kinograph.types import PoseTrack
-
-    n = 90
-    t = np.arange(n) / 30.0
-    lid_p, lid_q, _, _ = _hinge_and_slider(n)
-    files = [tmp_path / "world.csv", tmp_path / "lid_ms.csv"]
-    write_track(files[0], PoseTrack(np.zeros((n, 3)), np.tile([0.0, 0, 0, 1], (n, 1)), t, name="world"))
-    write_track(files[1], PoseTrack(lid_p[::3], lid_q[::3], 1000 * t[::3], name="lid"))
+    files = _world_and_lid(tmp_path, 90, "lid_ms.csv", lambda t: 1000 * t, step=3)
     code, _, err = cli(["structure", *map(str, files)])
     assert code == 2 and "lid_ms.csv: sampled every 100 s but" in err and "milliseconds?" in err
 
