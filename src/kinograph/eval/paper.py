@@ -289,7 +289,7 @@ def evaluate_demo(path: str | os.PathLike, config: BenchConfig = BenchConfig(),
         for key in keys:
             try:
                 fused = fuse(tracks, mentions[key], config=fusion_config, selections=selections, frame="camera0")
-                # the link names learn writes: the nouns the assignment put on parts
+                # the link names learn writes (fusion.caption_names)
                 labels = caption_names(fused, tracks)
                 out[key] = (fused.graph, None, labels)
             except KinographError as e:
