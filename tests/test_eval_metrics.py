@@ -241,3 +241,31 @@ def test_a_part_still_while_the_truth_moves_for_a_few_frames_is_not_that_part():
         m = map_parts({"part1": wrong}, {"door": door})
         assert m.mapping == {}, m.errors
         assert m.errors[0]["translation_mm_median"] < 50 < m.errors[0]["moving_translation_mm_median"]
+
+
+@pytest.mark.parametrize("label, part, parts, right", [
+    ("back wheel", "rear_wheel", ["frame", "front_wheel", "rear_wheel"], True),    # back = rear
+    ("back wheel", "front_wheel", ["frame", "front_wheel", "rear_wheel"], False),  # the other wheel
+    ("wheel", "front_wheel", ["frame", "front_wheel", "rear_wheel"], True),        # either wheel
+    ("wheels", "rear_wheel", ["frame", "front_wheel", "rear_wheel"], True),
+    ("bicycle frame", "frame", ["frame", "front_wheel", "rear_wheel"], True),
+    ("oven door", "mw_door", ["mw_door"], True),
+    ("fridge door", "fridge_door", ["fridge_door"], True),
+    ("handle", "fridge_door", ["fridge_door"], False),          # another thing's word
+    ("refrigerator", "fridge_door", ["fridge_door"], False),    # the whole object
+    ("monitor base", "base", ["base", "neck", "screen"], True),
+    ("monitor", "screen", ["base", "neck", "screen"], False),
+    ("top drawer", "bottom_drawer", ["top_drawer", "bottom_drawer"], False),
+])
+def test_names_part(label, part, parts, right):
+    from kinograph.eval.metrics import names_part
+
+    assert names_part(label, part, parts) is right
+
+
+def test_label_score_counts_matched_parts_only():
+    from kinograph.eval.metrics import label_score
+
+    s = label_score({"part1": "seat", "part2": "seat", "part3": "backrest"},
+                    {"world": "world", "part1": "seat", "part2": "backrest"}, ["seat", "backrest"])
+    assert s == {"named": 2, "right": 1, "matched": 2, "unmatched": 1}
