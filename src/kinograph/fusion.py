@@ -399,33 +399,40 @@ HORIZONTAL_VERBS = frozenset({"tilt", "recline", "lean", "tip", "incline"})
 _AXIS_COS = math.cos(math.radians(30.0))  # within 30° of vertical / of horizontal
 
 
+def _unit_up(up) -> np.ndarray | None:
+    """The scene's vertical (``FitConfig.up``) as a unit vector, or None when it is not known."""
+    if up is None or isinstance(up, str):
+        return None
+    u = np.asarray(up, float)
+    return u / np.linalg.norm(u)
+
+
 def _axis_agreement(ass: dict[str, NounGroup], scored: dict, child: dict[tuple[str, str], str],
-                    sels: dict[tuple[str, str], Selection], tracks: dict[str, PoseTrack], up) -> int:
+                    sels: dict[tuple[str, str], Selection], tracks: dict[str, PoseTrack], up: np.ndarray | None,
+                    ways: dict) -> int:
     """How far an assignment's verbs agree with its joints' axes: per mention whose verb says
     vertical or horizontal, +1 when its part's joint (to its parent in the tree) has its axis that
-    way (within 30°), −1 when the other way; 0 without a known vertical. "The seat swivels and
-    the backrest tilts" names the office chair's parts whichever order they moved in."""
-    if up is None or isinstance(up, str):
+    way (within 30°), −1 when the other way; 0 without a known vertical (``up``, unit). "The seat
+    swivels and the backrest tilts" names the office chair's parts whichever order they moved in.
+    ``ways``: (pair, type) -> the axis's way, shared across assignments."""
+    if up is None:
         return 0
     from kinograph.kinematics.structure import _to_frame
 
-    u = np.asarray(up, float)
-    u = u / np.linalg.norm(u)
     score = 0
-    for pair, c in child.items():
-        g = ass.get(c)
-        if g is None:
+    for (a, b), (_, _, _, t) in scored.items():
+        c = child.get((a, b))  # None: not a tree edge
+        g = ass.get(c) if c is not None else None
+        if g is None or t not in MOVING:
             continue
-        a, b = pair if pair in sels else pair[::-1]
-        t = scored[pair][3] if pair in scored else scored[(a, b)][3]
-        if t not in MOVING:
-            continue
-        # the pair's model is b relative to a, its axis in a's frame (whichever is the tree's
-        # child); a line, so its sign does not matter here
-        axis = np.asarray(sels[(a, b)].models[t].axis, float)
-        axis, _ = _to_frame(tracks[a], tracks[a].valid & tracks[b].valid, axis, np.zeros(3))
-        cosv = abs(float(np.dot(axis, u))) / max(float(np.linalg.norm(axis)), 1e-12)
-        way = "vertical" if cosv >= _AXIS_COS else "horizontal" if cosv <= 0.5 else None  # 0.5 = sin 30°
+        if ((a, b), t) not in ways:
+            # the pair's model is b relative to a, its axis in a's frame (whichever is the tree's
+            # child); a line, so its sign does not matter here
+            axis = np.asarray(sels[(a, b)].models[t].axis, float)
+            axis, _ = _to_frame(tracks[a], tracks[a].valid & tracks[b].valid, axis, np.zeros(3))
+            cosv = abs(float(np.dot(axis, up))) / max(float(np.linalg.norm(axis)), 1e-12)
+            ways[((a, b), t)] = "vertical" if cosv >= _AXIS_COS else "horizontal" if cosv <= 0.5 else None  # 0.5 = sin 30°
+        way = ways[((a, b), t)]
         for mm in g.mentions:
             hint = "vertical" if mm.verb in VERTICAL_VERBS else "horizontal" if mm.verb in HORIZONTAL_VERBS else None
             if hint is not None and way is not None:
@@ -437,31 +444,31 @@ HIGH_WORDS = frozenset({"top", "upper", "higher", "uppermost", "topmost"})
 LOW_WORDS = frozenset({"bottom", "lower", "lowest", "bottommost"})
 
 
-def _height_agreement(ass: dict[str, NounGroup], targets: list[str], tracks: dict[str, PoseTrack], up) -> int:
-    """Each part named high ("top drawer") or low ("bottom drawer"), against every other moving
-    part: +1 when it is on that side along the vertical (reference points at their first seen
-    frames), −1 when on the other; 0 without a known vertical. So "the top drawer slides out"
-    names the higher of two drawers."""
-    if up is None or isinstance(up, str):
-        return 0
-    u = np.asarray(up, float)
-    u = u / np.linalg.norm(u)
-
-    def height(p: str) -> float | None:
+def _heights(targets: list[str], tracks: dict[str, PoseTrack], up: np.ndarray | None) -> dict[str, float]:
+    """Each moving part's height along the vertical ``up`` (its reference point at its first seen
+    frame); empty without a known vertical."""
+    out: dict[str, float] = {}
+    for p in targets if up is not None else []:
         tr = tracks.get(p)
         seen = np.flatnonzero(tr.valid) if tr is not None else []
-        return float(np.dot(tr.positions[seen[0]], u)) if len(seen) else None
+        if len(seen):
+            out[p] = float(np.dot(tr.positions[seen[0]], up))
+    return out
 
+
+def _height_agreement(ass: dict[str, NounGroup], heights: dict[str, float]) -> int:
+    """Each part named high ("top drawer") or low ("bottom drawer"), against every other moving
+    part: +1 when it is on that side along the vertical (:func:`_heights`), −1 when on the other;
+    0 without a known vertical. So "the top drawer slides out" names the higher of two drawers."""
     score = 0
     for p, g in ass.items():
         w = set(g.key.lower().split())
         level = 1 if w & HIGH_WORDS and not w & LOW_WORDS else -1 if w & LOW_WORDS and not w & HIGH_WORDS else 0
-        hp = height(p) if level else None
+        hp = heights.get(p) if level else None
         if hp is None:
             continue
-        for o in targets:
-            ho = height(o) if o != p else None
-            if ho is not None and ho != hp:
+        for o, ho in heights.items():
+            if o != p and ho != hp:
                 score += 1 if (hp > ho) == (level > 0) else -1
     return score
 
@@ -470,18 +477,19 @@ def name_notes(result: FusionResult, names: dict[str, str]) -> list[str]:
     """Where the link names (:func:`caption_names`) differ from the assignment the caption report
     describes, one line each saying why."""
     joint = {j.child: j for j in result.graph.joints}
+
+    def kind(part: str) -> str:
+        return f"{joint[part].type} joint" if part in joint else "joint"
+
     out = []
     for key, part in result.assignment.items():
         if key.startswith("<") or names.get(part) == key:
             continue
-        j = joint.get(part)
-        out.append(f"'{key}' does not name {part}'s link: its verbs argue against {part}'s "
-                   f"{j.type if j else 'joint'}" + (" joint" if j else ""))
+        out.append(f"'{key}' does not name {part}'s link: its verbs argue against {part}'s {kind(part)}")
     for part, key in names.items():
         if result.assignment.get(key) != part:
-            j = joint.get(part)
             out.append(f"{part}'s link is named '{key}': not placed by the alignment, but its verbs allow "
-                       f"{part}'s {j.type if j else ''} joint".replace("  ", " "))
+                       f"{part}'s {kind(part)}")
     return out
 
 
@@ -560,12 +568,14 @@ def fuse(
     tried = 0
     results = []
     cache: dict = {}  # pair scores by (pair, groups): assignments share most of them
+    up = _unit_up(config.fit.up)
+    heights = _heights(targets, tracks, up)
+    axes: dict = {}  # (pair, type) -> which way the pair's joint axis lies
     for ass in _assignments(groups, targets):
         tried += 1
         sc, total, child = _tree_with_child_groups(parts, sels, ass, config, cache)
         # what the words say about the geometry: verbs' axes, nouns' heights (see below)
-        geometry = (_axis_agreement(ass, sc, child, sels, tracks, config.fit.up)
-                    + _height_agreement(ass, targets, tracks, config.fit.up))
+        geometry = _axis_agreement(ass, sc, child, sels, tracks, up, axes) + _height_agreement(ass, heights)
         # more groups than parts: an assignment that leaves an informative group out for an
         # uninformative one ("pulls the handle" 0.5/0.5 instead of "the door rotates") would
         # escape the caption — place as many informative groups as possible; then as many
@@ -576,7 +586,7 @@ def fuse(
         # swivelling seat found: the reclined backrest is the patient, but a recline is about a
         # horizontal axis); then lowest BIC
         rank = (sum(g.informative for g in ass.values()), geometry, sum(g.patient for g in ass.values()))
-        results.append((rank, total, ass))
+        results.append((rank, total, ass, child))
     top = max(r[0] for r in results)
     pool = [r for r in results if r[0] == top]
     lowest = min(r[1] for r in pool)
@@ -587,8 +597,7 @@ def fuse(
         order = {g.key: min(i for i, m in enumerate(mentions) if m in g.mentions) for g in groups}
         midpoints: dict[tuple[str, str], float | None] = {}
         ranked = []
-        for rank, total, ass in near:
-            _, _, child = _tree_with_child_groups(parts, sels, ass, config, cache)
+        for rank, total, ass, child in near:
             ranked.append((-_narration_agreement(ass, child, order, tracks, midpoints), total, ass))
         ranked.sort(key=lambda r: r[:2])
         ass = ranked[0][2]
