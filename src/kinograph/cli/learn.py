@@ -197,11 +197,12 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
         }
         # URDF links named after the caption's nouns where it named a part ('seat', 'backrest'),
         # unless its verbs contradict the joint (fusion.caption_names)
-        labels = caption_names(result.fusion, result.perception.tracks()) if captioned else {}
+        tracks = result.perception.tracks()
+        labels = caption_names(result.fusion, tracks) if captioned else {}
         extra["urdf_links"] = link_names(graph, labels)
         extra["link_name_notes"] = name_notes(result.fusion, labels) if captioned else []
         write_urdf(tmp / "model.urdf", graph, name=demo_path.resolve().name, labels=labels)
-        replay = replay_summary(tmp / "model.urdf", graph, result.perception.tracks(), labels)
+        replay = replay_summary(tmp / "model.urdf", graph, tracks, labels)
         extra["urdf_replay_error"] = replay
         poor = replay_warnings(replay)
         extra["coverage_warnings"] = coverage + poor

@@ -216,8 +216,8 @@ def _make_track(path: Path, rows, ts, lines, min_poses: int) -> PoseTrack:
     widths = {len(r) for r in rows}
     if len(widths) > 1:
         raise InputError(f"{path}: rows mix 3 and 7 numbers")
-    A = np.asarray(rows, dtype=float).reshape(len(rows), -1)
-    unseen = np.isnan(A).all(axis=1) if A.shape[1] else np.zeros(len(A), bool)
+    A = np.asarray(rows, dtype=float)  # (n, 3 or 7): every reader gives whole rows
+    unseen = np.isnan(A).all(axis=1)
     bad = ~np.isfinite(A).all(axis=1) & ~unseen
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
@@ -333,7 +333,7 @@ def synchronise(tracks: list[PoseTrack], tolerance: float = 1e-3, gap_factor: fl
         times = np.sort(np.concatenate([ref_t, extra[keep]]))
     out, counts = [], []
     for i, tr in enumerate(tracks):
-        resampled, k = _resample(tr, times, tolerance, gap_factor)
+        resampled, k = _resample(tr, times, tolerance, gap_factor * step[i])
         out.append(resampled)
         counts.append(k)
     clock_seen = out[clock].valid
@@ -347,16 +347,15 @@ def synchronise(tracks: list[PoseTrack], tolerance: float = 1e-3, gap_factor: fl
     return Synchronised(out, clock, counts, len(times) - len(ref_t))
 
 
-def _resample(tr: PoseTrack, times: np.ndarray, tolerance: float, gap_factor: float) -> tuple[PoseTrack, int]:
-    """``tr`` sampled at ``times`` (see :func:`synchronise`); returns it and the number of poses
-    interpolated."""
+def _resample(tr: PoseTrack, times: np.ndarray, tolerance: float, max_gap: float) -> tuple[PoseTrack, int]:
+    """``tr`` sampled at ``times`` (see :func:`synchronise`; ``max_gap``: seconds between two of its
+    samples across which it is interpolated); returns it and the number of poses interpolated."""
     from kinograph.kinematics import se3
 
     seen = np.flatnonzero(tr.valid)
     ts = np.asarray(tr.timestamps)[seen]
     P = tr.positions[seen]
     Q = tr.orientations[seen] if tr.orientations is not None else None
-    step = float(np.median(np.diff(ts))) if len(ts) > 1 else 0.0
     n = len(times)
     pos = np.full((n, 3), np.nan)
     ori = np.full((n, 4), np.nan) if Q is not None else None
@@ -368,10 +367,10 @@ def _resample(tr: PoseTrack, times: np.ndarray, tolerance: float, gap_factor: fl
     pos[exact] = P[near[exact]]
     if ori is not None:
         ori[exact] = Q[near[exact]]
-    # between two samples at most gap_factor intervals apart (and a rounding's worth more)
+    # between two samples at most max_gap apart (and a rounding's worth more)
     span = ts[hi_i] - ts[lo_i]
     inside = (~exact & (ts[lo_i] < times) & (times < ts[hi_i])
-              & (span <= gap_factor * step * (1 + 1e-6) + tolerance))
+              & (span <= max_gap * (1 + 1e-6) + tolerance))
     k = np.flatnonzero(inside)
     if len(k):
         a, b = lo_i[k], hi_i[k]

@@ -192,13 +192,11 @@ class _Analysis:
             return None
         low = t.text.lower()
         if not low.endswith("s"):
-            # a plural subject's verb: "... and the back wheel spin." (a coordinated noun with a
-            # noun compounded onto the verb, the clause ending there)
-            if t.dep_ == "conj" and low in self.wl.motion_verbs and self._clause_end_after_compound(t):
-                return low
-            # "The wheels spin.": a plural noun compounded onto the verb at the root
-            if (t.dep_ == "ROOT" and low in self.wl.motion_verbs and self._clause_end_after_compound(t)
-                    and self.doc[t.i - 1].tag_ in ("NNS", "NNPS")):
+            # a plural subject's base-form verb with a noun compounded onto it, the clause ending
+            # there: "... and the back wheel spin." (coordinated), "The wheels spin." (at the root,
+            # after a plural noun)
+            if low in self.wl.motion_verbs and self._clause_end_after_compound(t) and (
+                    t.dep_ == "conj" or (t.dep_ == "ROOT" and self.doc[t.i - 1].tag_ in ("NNS", "NNPS"))):
                 return low
             return None
         from lemminflect import getLemma
