@@ -343,6 +343,22 @@ def test_emphasis_capitals_and_punctuation_runs(caption, expected):
     ("The door closes after the lid spins.", [("door", "close"), ("lid", "spin")]),
     ("She leans the backrest back and then turns the seat.", [("backrest", "lean"), ("seat", "turn")]),
     ("She leans on the table and opens the drawer.", [("drawer", "open")]),
+    # session 14: the verb after "NOUN of the NOUN" tagged as a plural noun (the object of "of")
+    ("The door of the cabinet swings open.", [("door", "swing")]),
+    ("The back of the chair reclines.", [("back", "recline")]),
+    ("The wheels of the bicycle spin.", [("wheels", "spin")]),
+    ("The front wheel of the bike spins and the frame moves forward.", [("front wheel", "spin"), ("frame", "move")]),
+    ("The door of the microwave swings open, then the drawer of the desk slides out.",
+     [("door", "swing"), ("drawer", "slide")]),
+    ("A man opens the door of the fridge.", [("door", "open")]),
+    ("The lid of the box opens.", [("lid", "open")]),
+    # "back" as a part noun (tagged an adverb, the verb after it a plural noun)
+    ("The chair back tilts, then the seat swivels.", [("chair back", "tilt"), ("seat", "swivel")]),
+    ("The seat swivels and the chair back reclines.", [("seat", "swivel"), ("chair back", "recline")]),
+    ("The chair's back reclines.", [("back", "recline")]),
+    ("The monitor back rotates.", [("monitor back", "rotate")]),
+    ("Someone reclines the chair back.", [("chair", "recline")]),
+    ("She pushes the drawer back and the lid spins.", [("drawer", "push"), ("lid", "spin")]),
 ])
 def test_small_clauses_and_verbs_tagged_as_nouns(caption, expected):
     from kinograph.language.parsing import parse_caption

@@ -157,29 +157,85 @@ def _emphasis(word: str) -> bool:
 
 def parse_caption(caption: str, where: str = "caption") -> list[VerbNoun]:
     """All (motion verb, part noun) pairs of ``caption`` in text order."""
-    text = sentence_case(check_caption(caption, where))
-    doc = load_spacy()(text)
-    return _extract(doc)
+    return _parse([sentence_case(check_caption(caption, where))])[0]
 
 
 def parse_many(captions: list[str]) -> list[list[VerbNoun]]:
     """``parse_caption`` for a batch (uses spaCy's pipe; empty captions raise InputError)."""
-    texts = [sentence_case(check_caption(c, f"caption {i + 1}")) for i, c in enumerate(captions)]
-    return [_extract(doc) for doc in load_spacy().pipe(texts)]
+    return _parse([sentence_case(check_caption(c, f"caption {i + 1}")) for i, c in enumerate(captions)])
+
+
+# the word parsed in place of a part noun "back" the tagger takes for an adverb
+_BACK_STAND_IN = "panel"
+
+
+def _parse(texts: list[str]) -> list[list[VerbNoun]]:
+    """Parse and extract; a text with "back" as a part noun ("the chair back tilts", "the
+    chair's back reclines" — the small model tags it an adverb and the verb a plural noun) is
+    parsed again with a noun the model knows in its place, and the mentions keep "back"."""
+    nlp = load_spacy()
+    docs = list(nlp.pipe(texts))
+    out = []
+    for text, doc in zip(texts, docs):
+        backs = _back_nouns(doc)
+        if not backs:
+            out.append(_extract(doc))
+            continue
+        pieces, last = [], 0
+        for i in backs:
+            t = doc[i]
+            stand_in = _BACK_STAND_IN.capitalize() if t.text[0].isupper() else _BACK_STAND_IN
+            pieces += [text[last:t.idx], stand_in]
+            last = t.idx + len(t.text)
+        doc2 = nlp("".join(pieces) + text[last:])
+        if len(doc2) != len(doc):  # (the stand-in is one token like "back": never expected)
+            out.append(_extract(doc))
+            continue
+        out.append(_extract(doc2, {i: doc[i].text for i in backs}))
+    return out
+
+
+def _back_nouns(doc: Any) -> list[int]:
+    """Indices of tokens "back" that name a part: right after a noun (or its "'s") and right
+    before a motion verb's form ("tilts", "reclines", "is") the tagger did not take for a verb of
+    "back" — "the chair back tilts", not "she pushes the chair back"."""
+    from lemminflect import getLemma
+
+    wl = word_lists()
+    found = []
+    for t in doc:
+        if t.text.lower() != "back" or t.i == 0 or t.i + 1 >= len(doc) or t.pos_ in ("NOUN", "PROPN"):
+            continue
+        prev, nxt = doc[t.i - 1], doc[t.i + 1]
+        if prev.tag_ == "POS" and prev.i > 0:
+            prev = doc[prev.i - 1]
+        if not (prev.pos_ in ("NOUN", "PROPN") or prev.tag_ in _NOUN_TAGS):
+            continue
+        low = nxt.text.lower()
+        lemmas = getLemma(low, upos="VERB") or (low,)
+        if low in ("is", "was", "gets", "got") or any(m in wl.motion_verbs for m in lemmas):
+            found.append(t.i)
+    return found
 
 
 # ----------------------------------------------------------------------------------------------
 class _Analysis:
     """Per-document helper: which tokens are verbs, how nouns resolve, verb arguments."""
 
-    def __init__(self, doc: Any) -> None:
+    def __init__(self, doc: Any, words: dict[int, str] | None = None) -> None:
         self.doc = doc
+        self.words = words or {}
+        self.extra_mods: dict[int, list[Any]] = {}  # noun -> modifiers the parse hung elsewhere
         self.wl = word_lists()
         self.repaired: dict[int, str] = {}
         for t in doc:
             lemma = self._repair_lemma(t)
             if lemma is not None:
                 self.repaired[t.i] = lemma
+        # the real subjects of verbs parsed as the object of "of" ("the *door* of the cabinet
+        # swings"): not the subjects of another verb the parser hung them on
+        self.of_subjects = {o.i for i in self.repaired if (o := self._of_subject(doc[i])) is not None
+                            and doc[i].dep_ == "pobj"}
         self.sent_of = {}
         for si, s in enumerate(doc.sents):
             for t in s:
@@ -198,6 +254,10 @@ class _Analysis:
             if low in self.wl.motion_verbs and self._clause_end_after_compound(t) and (
                     t.dep_ == "conj" or (t.dep_ == "ROOT" and self.doc[t.i - 1].tag_ in ("NNS", "NNPS"))):
                 return low
+            # "The wheels of the bicycle spin.": after "PLURAL-NOUN of the NOUN"
+            if (low in self.wl.motion_verbs and t.dep_ == "pobj" and (s := self._of_subject(t)) is not None
+                    and s.tag_ in ("NNS", "NNPS")):
+                return low
             return None
         from lemminflect import getLemma
 
@@ -211,6 +271,10 @@ class _Analysis:
                 self._clause_end_after_compound(t) or (self._adjective_noun_before(t) and self._clause_ends_after(t))):
             # "the seat swivels after the backrest tilts": a clause after a time word parsed as
             # its object, the subject compounded onto the verb (or an unknown noun tagged ADJ)
+            return lemma
+        if t.dep_ == "pobj" and self._of_subject(t) is not None:
+            # "the door of the cabinet swings open", "the back of the chair reclines": the verb
+            # after "of the NOUN" parsed as the object of "of", the noun compounded onto it
             return lemma
         if t.dep_ not in _ARG_DEPS and self._clause_end_after_compound(t):
             # "... and the lid spins.", "the base swivels and then ...": a clause "DET NOUN VERB-s"
@@ -254,6 +318,22 @@ class _Analysis:
         # unknown noun tagged as an adjective: "the gizmo moves" (DET ADJ NNS at the root)
         if t.dep_ == "ROOT" and self._adjective_noun_before(t):
             return lemma
+        return None
+
+    def _of_subject(self, t: Any) -> Any | None:
+        """For a verb-like ``t`` parsed as the object of "of" with a noun compounded onto it and
+        ending its clause (or followed by a result word: "swings open"), the noun before "of" —
+        the real subject ("the *door* of the cabinet swings open") — else None."""
+        of = t.head
+        if of.text.lower() != "of" or of.i >= t.i or not self._is_noun(of.head) or of.head.i >= of.i:
+            return None
+        if self._clause_end_after_compound(t):
+            return of.head
+        nxt = self.doc[t.i + 1] if t.i + 1 < len(self.doc) else None
+        prev = self.doc[t.i - 1]
+        if (nxt is not None and nxt.text.lower() in _RESULT_WORDS and prev.dep_ == "compound"
+                and prev.head.i == t.i and self._is_noun(prev)):
+            return of.head
         return None
 
     def _adjective_noun_before(self, t: Any) -> bool:
@@ -344,8 +424,8 @@ class _Analysis:
         return None, False
 
     def phrase(self, head: Any) -> str:
-        toks = [head]
-        stack = [head]
+        toks = [head, *self.extra_mods.get(head.i, [])]
+        stack = list(toks)
         while stack:
             x = stack.pop()
             for c in x.children:
@@ -353,9 +433,11 @@ class _Analysis:
                     toks.append(c)
                     stack.append(c)
         toks.sort(key=lambda z: z.i)
-        return " ".join(z.text.lower() for z in toks)
+        return " ".join(self.words.get(z.i, z.text).lower() for z in toks)
 
     def head_lemma(self, head: Any) -> str:
+        if head.i in self.words:
+            return self.words[head.i].lower()
         lemma = head.lemma_.lower()
         # a noun the tagger took for an adjective ("backrest"/JJS, lemma "backr"): lemmatise it as a noun
         if head.tag_ in ("NNS", "NNPS") or lemma == head.text.lower() or head.pos_ == "ADJ":
@@ -411,7 +493,10 @@ class _Analysis:
         objs, _ = self._resolve_all(obj_toks, relcl_head)
         if objs:
             return objs, True
-        subj_toks = [c for c in kids if c.dep_ in _SUBJ_DEPS]
+        subj_toks = [c for c in kids if c.dep_ in _SUBJ_DEPS and c.i not in self.of_subjects]
+        if v.i in self.repaired and v.dep_ == "pobj" and (of_subj := self._of_subject(v)) is not None:
+            subj, agent = self._resolve_all([of_subj], relcl_head)
+            return subj, False
         # tagger mistake: the subject attached as a compound/amod of the verb ("the seat spins"),
         # or an unknown noun tagged as an adjective right before the verb, its determiner attached
         # to the verb too ("the backrest rotates": backrest/JJS — a determiner never modifies a verb)
@@ -424,6 +509,13 @@ class _Analysis:
             and (self._is_noun(c)
                  or (c.i == v.i - 1 and c.pos_ == "ADJ" and (v.i in self.repaired or c.i in det_before)))
         ]
+        # "the monitor panel rotates" with both nouns compounded onto the (repaired) verb: one
+        # phrase, headed by the noun next to the verb
+        run = [c for c in subj_toks if c.dep_ == "compound" and c.head.i == v.i and self._is_noun(c)]
+        run.sort(key=lambda c: c.i)
+        if len(run) > 1 and run[-1].i == v.i - 1 and all(b.i == a.i + 1 for a, b in zip(run, run[1:])):
+            self.extra_mods[run[-1].i] = run[:-1]
+            subj_toks = [c for c in subj_toks if c not in run[:-1]]
         if v.i in self.repaired and not subj_toks and v.i > 0 and v.dep_ != "conj":
             prev = v.nbor(-1)
             if self._is_noun(prev):
@@ -454,8 +546,10 @@ class _Analysis:
         return [], False
 
 
-def _extract(doc: Any) -> list[VerbNoun]:
-    an = _Analysis(doc)
+def _extract(doc: Any, words: dict[int, str] | None = None) -> list[VerbNoun]:
+    """The (verb, noun) pairs of a parsed caption; ``words``: token index -> the caption's own
+    word where another was parsed in its place (:func:`_parse`)."""
+    an = _Analysis(doc, words)
     out: list[VerbNoun] = []
     seen: set[tuple[int, int]] = set()
     for t in doc:
