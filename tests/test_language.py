@@ -359,6 +359,9 @@ def test_emphasis_capitals_and_punctuation_runs(caption, expected):
     ("The monitor back rotates.", [("monitor back", "rotate")]),
     ("Someone reclines the chair back.", [("chair", "recline")]),
     ("She pushes the drawer back and the lid spins.", [("drawer", "push"), ("lid", "spin")]),
+    # a plural subject's base form after a semicolon (parsed as an object) or as the root
+    ("The kid rolls the toy car forward; its wheels spin.", [("toy car", "roll"), ("wheels", "spin")]),
+    ("He pushes the cart; its wheels turn.", [("cart", "push"), ("wheels", "turn")]),
 ])
 def test_small_clauses_and_verbs_tagged_as_nouns(caption, expected):
     from kinograph.language.parsing import parse_caption

@@ -251,8 +251,17 @@ class _Analysis:
             # a plural subject's base-form verb with a noun compounded onto it, the clause ending
             # there: "... and the back wheel spin." (coordinated), "The wheels spin." (at the root,
             # after a plural noun)
-            if low in self.wl.motion_verbs and self._clause_end_after_compound(t) and (
-                    t.dep_ == "conj" or (t.dep_ == "ROOT" and self.doc[t.i - 1].tag_ in ("NNS", "NNPS"))):
+            prev = self.doc[t.i - 1] if t.i > 0 else None
+            plural_subject = (prev is not None and prev.tag_ in ("NNS", "NNPS") and prev.head.i == t.i
+                              and prev.dep_ in ("compound", "nsubj"))
+            if low in self.wl.motion_verbs and (
+                    (t.dep_ == "conj" and self._clause_end_after_compound(t))
+                    or (self._clause_ends_after(t) and plural_subject and (
+                        t.dep_ == "ROOT"
+                        # "He rolls the car forward; its wheels spin.": a new clause after a
+                        # semicolon or comma parsed as the object of the previous verb
+                        or (t.dep_ in ("dobj", "appos") and t.head.i < t.i
+                            and any(x.text in (",", ";") for x in self.doc[t.head.i + 1 : t.i]))))):
                 return low
             # "The wheels of the bicycle spin.": after "PLURAL-NOUN of the NOUN"
             if (low in self.wl.motion_verbs and t.dep_ == "pobj" and (s := self._of_subject(t)) is not None
