@@ -152,9 +152,43 @@ def test_track_in_millimetres_is_refused(tmp_path):
     assert fit_all(PoseTrack(metres)).best.type == "prismatic"
     f = tmp_path / "drawer_mm.log"
     f.write_text("\n".join(" ".join(f"{v:.3f}" for v in row) for row in 1000 * metres) + "\n")
-    with pytest.raises(InputError, match=r"drawer_mm\.log: positions span 300 m .*millimetres"):
+    with pytest.raises(InputError, match=r"drawer_mm\.log: positions span 300 m .*--units cm or --units mm"):
         read_track(f)
     assert len(read_track(f, max_span=None)) == 40
+    # read in its unit it is the drawer, in metres
+    tr = read_track(f, units="mm")
+    assert np.allclose(tr.positions, metres, atol=1e-6)
+    assert fit_all(tr).best.type == "prismatic"
+    # read as centimetres it spans 3 m (accepted); ten times that read as cm is still too far
+    g = tmp_path / "far.log"
+    g.write_text("\n".join(" ".join(f"{v:.3f}" for v in row) for row in 1e4 * metres) + "\n")
+    with pytest.raises(InputError, match=r"read in cm \(another unit\? --units mm\)"):
+        read_track(g, units="cm")
+    with pytest.raises(InputError, match=r"read in mm \(in m, cm, mm it spans more than 1 m\)"):
+        read_track(g, units="mm", max_span=1.0)
+    with pytest.raises(InputError, match=r"--units: expected one of m, cm, mm, got 'km'"):
+        read_track(f, units="km")
+
+
+def test_units_option_of_fit_and_structure(tmp_path, cli):
+    """``--units cm`` reads a track file in centimetres; results are in metres."""
+    x = np.linspace(0.0, 30.0, 40)  # a 30 cm pull, in cm
+    (tmp_path / "world.txt").write_text("\n".join("0 0 200" for _ in x) + "\n")
+    (tmp_path / "drawer.txt").write_text("\n".join(f"{v:.3f} 0 200" for v in x) + "\n")
+    code, out, err = cli(["fit", str(tmp_path / "drawer.txt"), "--json"])
+    assert code == 2 and "--units cm or --units mm" in err
+    code, out, err = cli(["fit", str(tmp_path / "drawer.txt"), "--json", "--units", "cm"])
+    assert code == 0, err
+    res = json.loads(out)[0]
+    assert res["type"] == "prismatic" and res["range"][1] == pytest.approx(0.3, abs=1e-3)
+    code, out, err = cli(["structure", str(tmp_path / "world.txt"), str(tmp_path / "drawer.txt"), "--json",
+                          "--units", "cm"])
+    assert code == 0, err
+    g = json.loads(out)
+    (j,) = g["joints"]
+    assert j["type"] == "prismatic" and max(j["range"]) == pytest.approx(0.3, abs=1e-3)
+    code, out, err = cli(["fit", str(tmp_path / "drawer.txt"), "--units", "feet"])
+    assert code == 2 and err.strip() == "kinograph: --units: expected one of m, cm, mm, got 'feet'"
 
 
 @pytest.mark.parametrize("name, text, message", [

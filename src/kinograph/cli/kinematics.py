@@ -57,14 +57,25 @@ def parse_up(value: str | None) -> tuple[float, float, float] | None:
     return tuple(float(x) for x in v / np.linalg.norm(v))
 
 
-def _read_tracks(files: list[Path]):
+UNITS_HELP = "Position unit of the track files: m, cm or mm (results are in metres)."
+
+
+def _check_units(units: str) -> None:
+    from kinograph.errors import InputError
+    from kinograph.io.tracks import UNITS
+
+    if units not in UNITS:
+        raise InputError(f"--units: expected one of {', '.join(UNITS)}, got {units!r}")
+
+
+def _read_tracks(files: list[Path], units: str = "m"):
     from kinograph.io.tracks import read_track
 
     tracks = []
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         for f in files:
-            tracks.append(read_track(f))
+            tracks.append(read_track(f, units=units))
     for w in caught:
         print(f"kinograph: warning: {w.message}", file=sys.stderr)
     return tracks
@@ -105,6 +116,7 @@ def fit(
     sigma_pos: Optional[str] = typer.Option(None, "--sigma-pos", help=SIGMA_POS_HELP, metavar="M"),
     sigma_rot: Optional[str] = typer.Option(None, "--sigma-rot", help=SIGMA_ROT_HELP, metavar="RAD"),
     up: Optional[str] = typer.Option(None, "--up", help=UP_HELP, metavar="X,Y,Z"),
+    units: str = typer.Option("m", "--units", help=UNITS_HELP, metavar="m|cm|mm"),
     seed: int = typer.Option(0, help="Seed of the sample-consensus sampler."),
 ) -> None:
     """Fit rigid, prismatic and revolute models to each track and select the one with the lowest BIC.
@@ -116,13 +128,14 @@ def fit(
     from kinograph.kinematics import FitConfig, fit_all
 
     check_seed(seed)
+    _check_units(units)
     cfg = FitConfig(
         sigma_pos=_sigma(sigma_pos, FitConfig.sigma_pos, "--sigma-pos"),
         sigma_rot=_sigma(sigma_rot, FitConfig.sigma_rot, "--sigma-rot"),
         up=parse_up(up),
         seed=seed,
     )
-    tracks = _read_tracks(files)
+    tracks = _read_tracks(files, units)
     results = []
     for f, t in zip(files, tracks):
         sel = fit_all(t, cfg)
@@ -194,6 +207,7 @@ def structure(
     sigma_pos: Optional[str] = typer.Option(None, "--sigma-pos", help=SIGMA_POS_HELP, metavar="M"),
     sigma_rot: Optional[str] = typer.Option(None, "--sigma-rot", help=SIGMA_ROT_HELP, metavar="RAD"),
     up: Optional[str] = typer.Option(None, "--up", help=UP_HELP, metavar="X,Y,Z"),
+    units: str = typer.Option("m", "--units", help=UNITS_HELP, metavar="m|cm|mm"),
     seed: int = typer.Option(0, help="Seed of the sample-consensus sampler."),
     out: Optional[Path] = typer.Option(None, "--out", help="Also write graph.json and model.urdf (the tree as a URDF, replayed against the tracks) into this directory (created)."),
     force: bool = typer.Option(False, "--force", help="Replace a non-empty --out directory."),
@@ -209,6 +223,7 @@ def structure(
     from kinograph.cli.checks import check_seed
 
     check_seed(seed)
+    _check_units(units)
     for f in files:  # a missing file is named before the count is judged
         if not f.exists():
             raise InputError(f"{f}: no such file")
@@ -229,7 +244,7 @@ def structure(
     )
     from kinograph.io.tracks import synchronise
 
-    tracks = _read_tracks(files)
+    tracks = _read_tracks(files, units)
     sync = synchronise(tracks)
     tracks = sync.tracks
     from kinograph.kinematics import fit_all

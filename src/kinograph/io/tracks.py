@@ -34,11 +34,16 @@ from kinograph.io.demo import read_text_file
 from kinograph.types import PoseTrack
 
 MAX_SPAN = 10.0  # metres
+UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}  # position unit of a track file -> metres
 
 
-def read_track(path: str | Path, min_poses: int = 3, max_span: float | None = MAX_SPAN) -> PoseTrack:
+def read_track(path: str | Path, min_poses: int = 3, max_span: float | None = MAX_SPAN,
+               units: str = "m") -> PoseTrack:
     """Read one track file; raise :class:`InputError` (``FILE:LINE: problem``) on bad input
-    (``max_span``: refuse positions spanning more metres than this; None = no limit)."""
+    (``max_span``: refuse positions spanning more metres than this; None = no limit). ``units``:
+    the file's position unit (``m``, ``cm``, ``mm``); the track returned is in metres."""
+    if units not in UNITS:
+        raise InputError(f"--units: expected one of {', '.join(UNITS)}, got {units!r}")
     path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: no such file")
@@ -53,10 +58,16 @@ def read_track(path: str | Path, min_poses: int = 3, max_span: float | None = MA
     else:
         rows, ts, lines = _parse_text(path, text)
     track = _make_track(path, rows, ts, lines, min_poses)
+    if units != "m":
+        track = PoseTrack(track.positions * UNITS[units], track.orientations, track.timestamps, track.valid,
+                          track.name, track.frame)
     span = float(np.linalg.norm(np.ptp(track.positions[track.valid], axis=0)))
     if max_span is not None and span > max_span:
-        raise InputError(f"{path}: positions span {span:.4g} m — tracks are in metres "
-                         f"(millimetres? divide by 1000)")
+        smaller = [u for u, f in UNITS.items() if f < UNITS[units] and span * f / UNITS[units] <= max_span]
+        hint = (f"another unit? {' or '.join(f'--units {u}' for u in smaller)}" if smaller
+                else f"in {', '.join(UNITS)} it spans more than {max_span:g} m")
+        raise InputError(f"{path}: positions span {span:.4g} m — no part moves that far; the file was read in "
+                         f"{'metres' if units == 'm' else units} ({hint})")
     return track
 
 
