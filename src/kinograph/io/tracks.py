@@ -12,7 +12,7 @@ A row whose pose values are all NaN (``nan``, an empty CSV field, JSON ``null``)
 which the part was not seen (``PoseTrack.valid`` False there); a row with only some of them NaN is
 refused. :func:`synchronise` puts tracks written on different clocks onto one timeline.
 
-Positions in metres, quaternions (x, y, z, w); non-unit quaternions are normalised with a warning.
+Positions in metres (``read_track(..., units="cm" | "mm")`` converts), quaternions (x, y, z, w); non-unit quaternions are normalised with a warning.
 A track whose positions span more than ``MAX_SPAN`` (10 m) is refused: no articulated part moves
 that far, and a track in millimetres read as metres would otherwise be fitted as rigid (every
 pose an outlier of the 1 m outlier cube) — a silently wrong answer.
