@@ -265,8 +265,16 @@ def test_structure_timeline_is_not_cut_to_the_clock_tracks_span(tmp_path, cli):
         write_track(f, tr)
     code, out, err = cli(["structure", *map(str, files), "--json"])
     assert code == 0, err
-    types = {(j["parent"], j["child"]): j["type"] for j in json.loads(out)["joints"]}
+    g = json.loads(out)
+    types = {(j["parent"], j["child"]): j["type"] for j in g["joints"]}
     assert types[("world", "lid")] == "revolute" and types[("world", "drawer")] == "prismatic", types
+    # the JSON says onto whose times the tracks were put, like the table's line
+    tl = g["timeline"]
+    assert tl["clock"] == str(files[1]) and tl["clock_samples"] == len(t30) and tl["added_times"] == 40
+    assert set(tl["interpolated"]) == {str(files[0]), str(files[2])}
+    code, out, err = cli(["structure", *map(str, files), "--out", str(tmp_path / "model")])
+    assert code == 0, err
+    assert json.loads((tmp_path / "model" / "graph.json").read_text())["timeline"] == tl
 
 
 def test_structure_refuses_a_track_with_times_in_another_unit(tmp_path, cli):

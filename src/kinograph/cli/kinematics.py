@@ -261,10 +261,11 @@ def structure(
         names.append(name)
     graph = select_structure(dict(zip(names, tracks)), cfg, frame="input")
     replay = None
+    timeline = timeline_info(files, sync)
     if out is not None:
-        replay = _write_structure(out, force, graph, dict(zip(names, tracks)), files)
+        replay = _write_structure(out, force, graph, dict(zip(names, tracks)), files, timeline, units)
     if as_json:
-        typer.echo(json.dumps(graph.to_dict(with_q=False), indent=2))
+        typer.echo(json.dumps({**graph.to_dict(with_q=False), "timeline": timeline, "units": units}, indent=2))
         return
     console = make_console()
     if (line := clock_line(files, sync)) is not None:
@@ -322,7 +323,19 @@ def clock_line(files: list[Path], sync) -> str | None:
             f"(poses interpolated between a track's own samples: {inter}; unseen across a gap)")
 
 
-def _write_structure(out: Path, force: bool, graph, tracks: dict, files: list[Path]) -> dict:
+def timeline_info(files: list[Path], sync) -> dict | None:
+    """For JSON: onto whose times tracks on different clocks were put (None if they shared one) —
+    the clock file, its own samples, the times added from the others outside its span, and per
+    other file the poses interpolated."""
+    if sync.clock is None:
+        return None
+    return {"clock": str(files[sync.clock]), "clock_samples": len(sync.tracks[sync.clock]) - sync.added,
+            "added_times": sync.added,
+            "interpolated": {str(f): int(k) for i, (f, k) in enumerate(zip(files, sync.interpolated)) if i != sync.clock}}
+
+
+def _write_structure(out: Path, force: bool, graph, tracks: dict, files: list[Path], timeline: dict | None = None,
+                     units: str = "m") -> dict:
     """graph.json and model.urdf for ``kinograph structure --out`` (written atomically); returns
     the URDF replay errors against the tracks (also in graph.json)."""
     from kinograph.export import write_graph_json, write_urdf
@@ -332,7 +345,8 @@ def _write_structure(out: Path, force: bool, graph, tracks: dict, files: list[Pa
     with output_dir(out, force=force) as tmp:
         write_urdf(tmp / "model.urdf", graph, name="kinograph_structure")
         replay = replay_summary(tmp / "model.urdf", graph, tracks)
-        write_graph_json(tmp / "graph.json", graph, {"tracks": [str(f) for f in files], "urdf_replay_error": replay})
+        write_graph_json(tmp / "graph.json", graph, {"tracks": [str(f) for f in files], "units": units,
+                                                    "timeline": timeline, "urdf_replay_error": replay})
     return replay
 
 
