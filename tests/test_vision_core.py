@@ -242,3 +242,35 @@ def test_no_pose_is_carried_across_a_gap_by_features_on_a_line(max_gap):
         assert max(errs) < 1.0
     else:  # without the guard (the default) the later frames are posed, about 40° wrong
         assert m.valid[60:].all() and max(errs) > 20.0
+
+
+def test_prefetch_reader_is_stopped_and_joined_when_the_consumer_stops():
+    """QA (session 14): Ctrl-C during vision aborted the process (exit 134, "terminate called
+    without an active exception") half the time: the frame reader thread was left inside OpenCV's
+    PNG decoder when the interpreter exited. Closing the prefetching generator must stop and join
+    its reader — also when the reader is blocked on a full queue or in the middle of an item."""
+    import threading
+    import time
+
+    from kinograph.vision.pipeline import _prefetch
+
+    def slow():
+        for i in range(1000):
+            time.sleep(0.02)  # (an item being read while the consumer stops)
+            yield i
+
+    before = threading.active_count()
+    it = _prefetch(slow(), depth=2)
+    assert next(it) == 0
+    time.sleep(0.1)  # the reader fills the queue and blocks on put
+    it.close()
+    assert threading.active_count() == before
+    # an exception in the consumer's loop closes it the same way (track_frames closes it)
+    it = _prefetch(slow(), depth=2)
+    try:
+        for x in it:
+            if x == 3:
+                raise KeyboardInterrupt
+    except KeyboardInterrupt:
+        it.close()
+    assert threading.active_count() == before

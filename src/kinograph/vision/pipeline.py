@@ -903,7 +903,10 @@ def _unobservable_rotations(parts: list[Part], r: _Rules) -> list[Part]:
 def _prefetch(it, depth: int = 2):
     """Iterate ``it`` in a background thread, at most ``depth`` items ahead (PNG decoding releases
     the GIL, so reading frame k+1 overlaps tracking frame k; memory stays bounded). Exceptions
-    are re-raised in the consumer."""
+    are re-raised in the consumer. Closing the generator (an exception or Ctrl-C in the consumer)
+    stops the reader and waits for it: a reader left inside OpenCV's decoder when the interpreter
+    exits aborts the process ("terminate called without an active exception", exit 134 instead
+    of 130)."""
     import queue
     import threading
 
@@ -938,6 +941,12 @@ def _prefetch(it, depth: int = 2):
             yield x
     finally:
         stop.set()
+        while th.is_alive():  # unblock a reader waiting to put, then let it finish its frame
+            try:
+                q.get_nowait()
+            except queue.Empty:
+                pass
+            th.join(timeout=0.05)
 
 
 def track_frames(frames: Iterable, camera, config: VisionConfig = VisionConfig(),
@@ -951,8 +960,16 @@ def track_frames(frames: Iterable, camera, config: VisionConfig = VisionConfig()
     Frames without a tag mask get one from AprilTag detection every ``redetect_every`` frames.
     Returns (trajectories, timings {read, track, tags}, tracker stats)."""
     tracker = FeatureTracker(camera, config)
-    t_read = t_track = t_tags = 0.0
     it = _prefetch(iter(frames), depth=prefetch) if prefetch > 0 else iter(frames)
+    try:
+        return _track_all(it, tracker, config, progress, n_frames)
+    finally:
+        if hasattr(it, "close"):  # stop the reader now, not when the generator is collected
+            it.close()
+
+
+def _track_all(it, tracker: "FeatureTracker", config: VisionConfig, progress, n_frames: int):
+    t_read = t_track = t_tags = 0.0
     mask = None
     detector = None
     k = 0
