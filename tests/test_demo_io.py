@@ -182,6 +182,25 @@ def test_groundtruth_validation():
         parse_groundtruth({"parts": [{"name": "a", "positions": [[0, 0]]}]})
 
 
+@pytest.mark.parametrize("gt, message", [
+    # QA (session 14): each of these gave a TypeError traceback (exit 1)
+    ({"version": 1, "parts": 5}, r"parts must be a list, got int 5"),
+    ({"version": 1, "parts": [], "joints": 3}, r"joints must be a list, got int 3"),
+    ({"version": 1, "parts": [], "tags": 7}, r"tags must be a list, got int 7"),
+    ({"parts": {"name": "a"}}, r"parts must be a list, got dict"),
+    ({"fps": "fast", "parts": []}, r"fps must be a non-negative number, got 'fast'"),
+    ({"parts": [{"name": "a", "positions": [[0, 0, 0]]}],
+      "joints": [{"parent": "world", "child": "a", "type": "rigid", "q": "zero"}]}, r"joints\[0\]\.q must be a list"),
+    ({"parts": [{"name": "a", "positions": [[0, 0, 0]], "valid": [True, False]}]}, r"parts\[0\]\.valid must be a list of 1"),
+    ({"parts": [{"name": "a", "positions": [[0, 0, 0]]}], "tags": [{"id": "x", "size": 0.1, "part": "a"}]},
+     r"tags\[0\]\.id must be a number, got 'x'"),
+])
+def test_malformed_groundtruth_is_one_line(gt, message):
+    with pytest.raises(InputError, match=message):
+        parse_groundtruth(gt)
+    assert parse_groundtruth({"version": 1, "parts": None}).parts == {}  # null: none
+
+
 def test_not_a_directory(tmp_path):
     with pytest.raises(InputError, match="not a demonstration directory"):
         Demo.open(tmp_path / "nope")

@@ -256,13 +256,26 @@ def _vec(x: Any, n: int, where: str, what: str) -> np.ndarray:
     return a
 
 
+def _json_list(d: dict, key: str, where: str) -> list:
+    """``d[key]`` if it is a list (absent or null: empty), else a one-line InputError."""
+    x = d.get(key)
+    if x is None:
+        return []
+    if not isinstance(x, list):
+        raise InputError(f"{where}: {key} must be a list, got {type(x).__name__} {json.dumps(x)[:40]}")
+    return x
+
+
 def parse_groundtruth(d: Any, where: str = "groundtruth.json") -> GroundTruth:
     """Validate and parse a ground-truth dictionary (see docs/demo-format.md)."""
     if not isinstance(d, dict):
         raise InputError(f"{where}: expected a JSON object")
-    fps = float(d.get("fps", 0) or 0)
+    fps = d.get("fps", 0) or 0
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not math.isfinite(fps) or fps < 0:
+        raise InputError(f"{where}: fps must be a non-negative number, got {fps!r}")
+    fps = float(fps)
     parts: dict[str, PoseTrack] = {}
-    for k, p in enumerate(d.get("parts", [])):
+    for k, p in enumerate(_json_list(d, "parts", where)):
         if not isinstance(p, dict) or "name" not in p or "positions" not in p:
             raise InputError(f"{where}: parts[{k}] needs name and positions")
         pos = _num_array(p["positions"], (3,), where, f"parts[{k}].positions")
@@ -272,10 +285,13 @@ def parse_groundtruth(d: Any, where: str = "groundtruth.json") -> GroundTruth:
             raise InputError(f"{where}: parts[{k}] has {len(pos)} positions but {len(ori)} orientations")
         ts = np.arange(len(pos)) / fps if fps > 0 else None
         valid = p.get("valid")
+        if valid is not None and (not isinstance(valid, list) or len(valid) != len(pos)
+                                  or not all(isinstance(x, bool) for x in valid)):
+            raise InputError(f"{where}: parts[{k}].valid must be a list of {len(pos)} true/false values")
         parts[str(p["name"])] = PoseTrack(pos, ori, ts, None if valid is None else np.asarray(valid, bool),
                                           str(p["name"]), "camera0")
     joints: list[Joint] = []
-    for k, j in enumerate(d.get("joints", [])):
+    for k, j in enumerate(_json_list(d, "joints", where)):
         if not isinstance(j, dict):
             raise InputError(f"{where}: joints[{k}] must be an object")
         for key in ("parent", "child", "type"):
@@ -288,6 +304,9 @@ def parse_groundtruth(d: Any, where: str = "groundtruth.json") -> GroundTruth:
                 raise InputError(f"{where}: joints[{k}].{key} {j[key]!r} is not a part")
         rng = _vec(j.get("range", [0.0, 0.0]), 2, where, f"joints[{k}].range")
         q = j.get("q", [])
+        if not isinstance(q, list) or not all(x is None or (isinstance(x, (int, float)) and not isinstance(x, bool))
+                                              for x in q):
+            raise InputError(f"{where}: joints[{k}].q must be a list of numbers (null where unseen)")
         q = np.array([np.nan if x is None else x for x in q], dtype=float)
         extras = {x: j[x] for x in j if x not in ("parent", "child", "type", "axis", "origin", "range", "q")}
         joints.append(
@@ -304,9 +323,12 @@ def parse_groundtruth(d: Any, where: str = "groundtruth.json") -> GroundTruth:
             )
         )
     tags: list[Tag] = []
-    for k, t in enumerate(d.get("tags", [])):
+    for k, t in enumerate(_json_list(d, "tags", where)):
         if not isinstance(t, dict) or not {"id", "size", "part"} <= set(t):
             raise InputError(f"{where}: tags[{k}] needs id, size and part")
+        for key in ("id", "size"):
+            if isinstance(t[key], bool) or not isinstance(t[key], (int, float)) or not math.isfinite(t[key]):
+                raise InputError(f"{where}: tags[{k}].{key} must be a number, got {t[key]!r}")
         if t["part"] != WORLD and t["part"] not in parts:
             raise InputError(f"{where}: tags[{k}].part {t['part']!r} is not a part")
         tags.append(
