@@ -164,18 +164,19 @@ def test_learn_out_dot(door320, tmp_path, monkeypatch, cli):
 
 
 @pytest.mark.parametrize("cmd", ["learn", "perceive"])
-@pytest.mark.parametrize("where", ["same", "parent"])
+@pytest.mark.parametrize("where", ["same", "parent", "rgb", "depth"])
 def test_force_never_replaces_the_input_demo(cmd, where, tiny, tmp_path, cli):
     import shutil
 
     sandbox = tmp_path / "sandbox"
     demo = sandbox / "demo"
     shutil.copytree(tiny, demo)
-    out = demo if where == "same" else sandbox
+    # QA (session 14): --out DEMO/rgb --force replaced the demo's frames with the outputs
+    out = {"same": demo, "parent": sandbox}.get(where, demo / where)
     argv = [cmd, str(demo), "--out", str(out), "--force"] + (["--no-progress"] if cmd == "perceive" else [])
     code, _, err = cli(argv)
     one_line(code, err, f"--out {out}", "would delete the input")
-    assert (demo / "camera.json").is_file() and len(list((demo / "rgb").iterdir())) == 12
+    assert (demo / "camera.json").is_file() and len(list((demo / "rgb").iterdir())) == 12 == len(list((demo / "depth").iterdir()))
 
 
 def test_simulate_force_never_replaces_the_model_file(tmp_path, cli):

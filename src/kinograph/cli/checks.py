@@ -90,6 +90,16 @@ def check_output_dir(out: Path, force: bool = False, inputs: Iterable[Path | Non
             _probe_write(out)
 
 
+DEMO_ENTRIES = ("rgb", "depth", "mask", "camera.json", "captions.txt", "groundtruth.json")
+
+
+def demo_inputs(demo: Path) -> list[Path]:
+    """A demo directory and the entries of it that are its data: an output directory inside the
+    demo that is one of them (``--out DEMO/rgb``) would replace the frames."""
+    demo = Path(demo)
+    return [demo, *(demo / e for e in DEMO_ENTRIES)]
+
+
 def check_output_file(path: Path | None, option: str) -> None:
     """A file that will be written atomically (created with its parent directories)."""
     if path is None:

@@ -159,14 +159,14 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
     from kinograph.export.overlay import overlay_png
     from kinograph.export.replay import replay_summary
     from kinograph.fusion import caption_names, caption_report, name_notes
-    from kinograph.cli.checks import check_input_dir, check_output_dir
+    from kinograph.cli.checks import check_input_dir, check_output_dir, demo_inputs
     from kinograph.io.atomic import output_dir, write_bytes
     from kinograph.io.demo import Demo
     from kinograph.pipeline import learn
 
     check_learn_options(language, backend)
     check_input_dir(demo_path)
-    check_output_dir(out, force, inputs=[demo_path, captions_file])
+    check_output_dir(out, force, inputs=[*demo_inputs(demo_path), captions_file])
     opts = _learn_options(language, backend, up)
     demo = Demo.open(demo_path)
     text = _pick_caption(demo, caption, captions_file)

@@ -51,7 +51,7 @@ def perceive(
     the background and the hand/arm are not parts. Poses are in camera0 (the first image's camera
     frame), relative to the background.
     """
-    from kinograph.cli.checks import check_input_dir, check_output_dir, check_seed
+    from kinograph.cli.checks import check_input_dir, check_output_dir, check_seed, demo_inputs
     from kinograph.errors import InputError
     from kinograph.io.atomic import output_dir, write_text
     from kinograph.io.demo import Demo
@@ -65,7 +65,7 @@ def perceive(
         raise InputError("--video: needs --out DIR (overlay.mp4 is written there)")
     check_input_dir(demo)
     if out is not None:
-        check_output_dir(out, force, inputs=[demo])
+        check_output_dir(out, force, inputs=demo_inputs(demo))
     d = Demo.open(demo)
     cfg = VisionConfig(detector=detector, max_features=max_features, seed=seed)
     ctx, cb = _progress("perceive", progress)
