@@ -423,8 +423,30 @@ def read_text_file(path: str | os.PathLike, encoding: str = "utf-8-sig") -> str:
         raise InputError(f"{path}:{line}: not UTF-8 text (byte 0x{raw[e.start]:02x})") from None
 
 
+NO_READING_MAX = 65535  # a depth value read as "no reading", like 0
+
+
+def _to_rgb8(img: np.ndarray, path: Path) -> np.ndarray:
+    """A colour frame as read (gray, BGR or BGRA; 8- or 16-bit) as (H, W, 3) uint8 RGB. 16-bit
+    values that all fit in 8 bits are taken as 8-bit values (an 8-bit image saved as 16-bit);
+    otherwise the top 8 bits are kept."""
+    import cv2
+
+    if img.dtype == np.uint16:
+        img = img.astype(np.uint8) if int(img.max(initial=0)) <= 255 else (img >> 8).astype(np.uint8)
+    elif img.dtype != np.uint8:
+        raise InputError(f"{path}: colour must be 8-bit (or 16-bit) per channel, got {img.dtype}")
+    if img.ndim == 2:
+        return cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)
+    if img.shape[2] == 4:
+        return cv2.cvtColor(img, cv2.COLOR_BGRA2RGB)
+    if img.shape[2] == 3:
+        return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    raise InputError(f"{path}: colour image with {img.shape[2]} channels (expected 1, 3 or 4)")
+
+
 def _read_json(path: Path) -> Any:
-    text = read_text_file(path, encoding="utf-8")
+    text = read_text_file(path)  # utf-8-sig: a Windows editor's byte-order mark is not JSON's concern
     try:
         return json.loads(text)
     except json.JSONDecodeError as e:
@@ -601,10 +623,12 @@ class Demo:
             raise IndexError(f"frame {i} out of range 0..{self.n_frames - 1}")
         cam = self.camera
         rp = self.path / "rgb" / self._rgb_files[i]
-        bgr = cv2.imread(str(rp), cv2.IMREAD_COLOR)
-        if bgr is None:
+        # UNCHANGED: the pixels as stored — no EXIF rotation (the depth image has none: a rotated
+        # colour image would be silently misregistered), no 16-bit values divided by 256
+        img = cv2.imread(str(rp), cv2.IMREAD_UNCHANGED)
+        if img is None:
             raise InputError(f"{rp}: unreadable {'PNG' if rp.suffix.lower() == '.png' else 'JPEG'}")
-        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        rgb = _to_rgb8(img, rp)
         dp = self.path / "depth" / self._depth_files[i]
         raw = cv2.imread(str(dp), cv2.IMREAD_UNCHANGED)
         if raw is None:
@@ -617,15 +641,16 @@ class Demo:
                     f"{path}: {what} is {img.shape[1]}x{img.shape[0]} but camera.json says {cam.width}x{cam.height}"
                 )
         depth = raw.astype(np.float32) * np.float32(cam.depth_scale)
+        depth[raw == NO_READING_MAX] = 0.0  # (some recorders write 65535 for "no reading")
         mask = None
         if self.has_mask:
             mp = self.path / "mask" / self._mask_files[i]
-            m = cv2.imread(str(mp), cv2.IMREAD_GRAYSCALE)
+            m = cv2.imread(str(mp), cv2.IMREAD_UNCHANGED)  # (GRAYSCALE divides 16-bit values by 256: 0/1 -> 0)
             if m is None:
                 raise InputError(f"{mp}: unreadable PNG")
-            if m.shape != (cam.height, cam.width):
+            if m.shape[:2] != (cam.height, cam.width):
                 raise InputError(f"{mp}: mask is {m.shape[1]}x{m.shape[0]} but camera.json says {cam.width}x{cam.height}")
-            mask = m > 0
+            mask = m > 0 if m.ndim == 2 else (m[..., :3] > 0).any(axis=-1)
         return Frame(i, rgb, depth, mask, i / cam.fps)
 
     def frames(self, start: int = 0, stop: int | None = None, step: int = 1) -> Iterator[Frame]:
