@@ -479,3 +479,47 @@ def test_a_mount_point_is_filled_in_place(tmp_path, monkeypatch):
     with output_dir(vol, force=True) as d:
         (d / "model.urdf").write_text("<robot/>")
     assert sorted(p.name for p in vol.iterdir()) == ["model.urdf"]
+
+
+def _exif_orientation(jpeg: bytes, orientation: int) -> bytes:
+    """The JPEG with an APP1 EXIF segment holding one Orientation tag, after SOI."""
+    import struct
+
+    tiff = b"II*\x00" + struct.pack("<I", 8) + struct.pack("<H", 1) + struct.pack("<HHIHH", 0x0112, 3, 1, orientation, 0) \
+        + struct.pack("<I", 0)
+    payload = b"Exif\x00\x00" + tiff
+    return jpeg[:2] + b"\xff\xe1" + struct.pack(">H", len(payload) + 2) + payload + jpeg[2:]
+
+
+def test_recorder_variants_read_as_their_pixels(tmp_path):
+    """QA (session 14), recorders' variants: a JPEG with an EXIF orientation is not rotated (its
+    depth image is not: the colour would be misregistered); 16-bit colour holding 8-bit values is
+    not divided to black; a 16-bit 0/1 mask is not emptied; depth 65535 is no reading; camera.json
+    with a BOM is read."""
+    import cv2
+
+    frames = _write(tmp_path, n=2)
+    rgb0 = frames[0][0]
+    # colour: the first frame a rotated-tagged JPEG, the second a 16-bit PNG with 8-bit values
+    ok, jpg = cv2.imencode(".jpg", cv2.cvtColor(rgb0, cv2.COLOR_RGB2BGR), [int(cv2.IMWRITE_JPEG_QUALITY), 100])
+    rgb_dir = tmp_path / "rgb"
+    for f in rgb_dir.iterdir():
+        f.unlink()
+    (rgb_dir / "000000.jpg").write_bytes(_exif_orientation(jpg.tobytes(), 3))
+    cv2.imwrite(str(rgb_dir / "000001.png"), cv2.cvtColor(frames[1][0], cv2.COLOR_RGB2BGR).astype(np.uint16))
+    # mask: 16-bit 0/1
+    m16 = frames[0][2].astype(np.uint16)
+    cv2.imwrite(str(tmp_path / "mask" / "000000.png"), m16)
+    # depth: 65535 where the sensor had no reading
+    d = cv2.imread(str(tmp_path / "depth" / "000001.png"), cv2.IMREAD_UNCHANGED)
+    d[5, 5] = 65535
+    cv2.imwrite(str(tmp_path / "depth" / "000001.png"), d)
+    cam = tmp_path / "camera.json"
+    cam.write_bytes(b"\xef\xbb\xbf" + cam.read_bytes())
+    demo = Demo.open(tmp_path)
+    f0, f1 = demo.read_frame(0), demo.read_frame(1)
+    as_stored = cv2.cvtColor(cv2.imdecode(jpg, cv2.IMREAD_UNCHANGED), cv2.COLOR_BGR2RGB)
+    assert np.array_equal(f0.rgb, as_stored) and not np.array_equal(f0.rgb, as_stored[::-1, ::-1])  # not turned 180°
+    assert np.array_equal(f1.rgb, frames[1][0])
+    assert np.array_equal(f0.tag_mask, frames[0][2]) and f0.tag_mask.any()
+    assert f1.depth[5, 5] == 0.0 and f1.depth[6, 6] > 0
