@@ -274,3 +274,28 @@ def test_prefetch_reader_is_stopped_and_joined_when_the_consumer_stops():
     except KeyboardInterrupt:
         it.close()
     assert threading.active_count() == before
+
+
+def test_edge_sliding_tells_features_that_slid_along_their_edge():
+    """QA (session 14): a door's cluster of 7 features on one vertical image edge 'moved' 8.6 cm
+    straight down (KLT slid along the edge, JPEG or resized frames) and was learned prismatic
+    with no warning. Such a cluster is told apart from edge features that moved across their
+    edge (the real motion of an edge) and from corners."""
+    from kinograph.vision.pipeline import edge_sliding
+    from kinograph.vision.tracking import Trajectories
+
+    T, n = 10, 6
+    frame = np.repeat(np.arange(T), n).astype(np.int32)
+    track = np.tile(np.arange(n), T).astype(np.int32)
+    xyz = np.zeros((T * n, 3), np.float32)
+
+    def run(step_uv, ratio):
+        uv = (np.tile(np.c_[np.full(n, 100.0), 50.0 + 10 * np.arange(n)], (T, 1))
+              + np.repeat(np.arange(T), n)[:, None] * np.asarray(step_uv)).astype(np.float32)
+        edge = np.tile([ratio, 1.0, 0.0], (n, 1)).astype(np.float32)  # gradient along x: a vertical edge
+        return edge_sliding(Trajectories(frame, track, xyz, uv, T, n, edge), np.arange(n))
+
+    assert run((0.0, 1.0), 0.05) == (1.0, 1.0)    # on a vertical edge, moved down it: slid
+    assert run((1.0, 0.0), 0.05) == (1.0, 0.0)    # moved across it: what KLT does see
+    assert run((0.0, 1.0), 0.6) == (0.0, 0.0)     # corners moving down: a real motion
+    assert run((0.0, 0.1), 0.05) == (1.0, 0.0)    # under 3 px in all: not judged

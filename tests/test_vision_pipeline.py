@@ -251,3 +251,28 @@ def test_cli_tags_graph_of_a_tagged_swinging_door(tmp_path):
     (j,) = doc["graph"]["joints"]
     assert (j["parent"], j["child"], j["type"]) == ("world", "tag3", "revolute")
     assert abs(abs(j["axis"][1]) - 1.0) < 0.02  # vertical hinge (camera y axis)
+
+
+def test_frames_larger_than_the_working_size_are_tracked_downscaled():
+    """QA (session 14): the pixel settings were tuned at 640×480 and a 960×720 or 1280×720
+    camera found no part. Frames larger than ``work_size`` are tracked downscaled; trajectories
+    keep the input's pixel coordinates (the 3-D points project onto them) and the door is found
+    as at the working size."""
+    from kinograph.vision.tracking import scaled_camera, working_scale
+
+    assert working_scale(1280, 720, (640, 480)) == 0.5 and working_scale(320, 240, (640, 480)) == 1.0
+    assert working_scale(1280, 720, (0, 0)) == 1.0
+    big = Intrinsics(525.0, 525.0, 319.5, 239.5, 640, 480)
+    small = scaled_camera(big, 0.5)
+    assert (small.width, small.height, small.fx, small.cx, small.cy) == (320, 240, 262.5, 159.5, 119.5)
+    T = 50
+    scene = S.door_scene(big, T, angle=1.0, hand=False)
+    frames = S.frames(scene, T, np.random.default_rng(0))
+    cfg = VisionConfig(work_size=(320, 240))
+    traj, _, _ = track_frames(frames, big, cfg)
+    assert traj.uv[:, 0].max() > 330  # input pixels, not working ones
+    assert np.allclose(big.project(traj.xyz.astype(float)), traj.uv, atol=0.05)
+    parts, _, _, _, _, _ = analyse(traj, cfg)
+    assert len(parts) == 1
+    (err,) = match_parts({p.name: p.track for p in parts}, _truth(scene, ["door"], T))
+    assert err.translation_median < 0.01 and np.degrees(err.rotation_median) < 1.0

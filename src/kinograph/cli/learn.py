@@ -121,6 +121,17 @@ def position_only_lines(perception) -> list[str]:
             f"is not observable; its joints were fitted on its positions" for name in position_only_parts(perception)]
 
 
+def sliding_lines(perception) -> list[str]:
+    """One line per part whose features are mostly on straight image edges and moved along them
+    (vision.pipeline.sliding_parts): its motion, and the joint fitted to it, are unreliable."""
+    from kinograph.vision.pipeline import sliding_parts
+
+    return [f"{name}: {k} of its {n} feature trajectories sit on straight image edges, and {slid:.0%} of the moving "
+            f"ones moved along their edge — motion KLT cannot see (the aperture problem): they may have slid "
+            f"along the edge, so its motion and its joint are unreliable (a part with more texture, or more "
+            f"frames of motion, helps)" for name, n, k, slid in sliding_parts(perception)]
+
+
 def _article(object: str) -> str:
     """'a door', 'an office chair' (a model file: its name)."""
     name = Path(object).stem if Path(object).suffix else object.replace("_", " ")
@@ -180,7 +191,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
     report = caption_report(result.fusion) if captioned else []
     if captioned and not report:
         report = ["no part named with a motion verb: vision alone decided every joint"]
-    coverage = coverage_lines(graph)
+    coverage = coverage_lines(graph) + sliding_lines(result.perception)
     with output_dir(out, force=force) as tmp:
         extra = {
             "demo": str(demo_path),

@@ -10,6 +10,9 @@ class VisionConfig:
     """Every knob of :func:`kinograph.vision.perceive`. Distances in metres, image sizes in pixels.
 
     Features / tracking
+      work_size:        (width, height): larger frames are downscaled (aspect kept) to fit before
+                        tracking, so that the pixel settings below (tuned at 640×480) mean the same
+                        part of the view at any resolution; (0, 0) = track at the input's size.
       detector:         ``"shi-tomasi"`` (default), ``"fast"`` or ``"orb"`` corner detector.
       max_features:     cap on simultaneously tracked features (bounds time and memory).
       min_distance:     minimum pixel spacing between features.
@@ -123,6 +126,7 @@ class VisionConfig:
     seed: RANSAC and trajectory sampling randomness.
     """
 
+    work_size: tuple[int, int] = (640, 480)
     detector: str = "shi-tomasi"
     max_features: int = 400
     min_distance: int = 7

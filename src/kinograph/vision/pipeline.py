@@ -15,6 +15,7 @@ See docs/vision.md for the method and how the hand/arm is rejected.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
@@ -671,6 +672,46 @@ def rotation_unobservable(part: "Part", cfg: VisionConfig) -> bool:
     v = np.flatnonzero(tr.valid)
     seen = float(se3.quat_angle(tr.orientations[v], np.broadcast_to(tr.orientations[v[0]], (len(v), 4))).max())
     return bool(seen < cfg.line_lag * float(m.range[1] - m.range[0]))
+
+
+def edge_sliding(traj: Trajectories, members: np.ndarray, edge_ratio: float = 0.25, min_px: float = 3.0,
+                 angle: float = math.radians(25.0)) -> tuple[float, float]:
+    """(fraction of ``members`` detected on a straight image edge — structure-tensor
+    λ_min/λ_max < ``edge_ratio`` —, fraction of the members that moved ≥ ``min_px`` in the image
+    that are such edge features displaced along their edge, within ``angle``). KLT cannot see
+    motion along a straight edge (the aperture problem): a part whose features are nearly all on
+    edges and moved along them may be features sliding down an edge, not a moving body."""
+    members = np.asarray(members, dtype=np.int64)
+    if traj.edge is None or not len(members):
+        return 0.0, 0.0
+    e = traj.edge[members]
+    on_edge = e[:, 0] < edge_ratio
+    order = np.lexsort((traj.frame, traj.track))
+    tr, uv = traj.track[order], traj.uv[order].astype(float)
+    starts = np.searchsorted(tr, np.arange(traj.n_tracks + 1))
+    first, last = starts[members], starts[members + 1] - 1
+    ok = last >= first
+    disp = np.where(ok[:, None], uv[np.maximum(last, 0)] - uv[np.minimum(first, len(uv) - 1)], 0.0)
+    mag = np.linalg.norm(disp, axis=1)
+    tangent = np.c_[-e[:, 2], e[:, 1]]  # perpendicular to the strongest gradient
+    with np.errstate(invalid="ignore", divide="ignore"):
+        along = np.abs((disp * tangent).sum(axis=1)) / mag > math.cos(angle)
+    moved = ok & (mag >= min_px)
+    slid = moved & on_edge & along
+    return float(on_edge.mean()), float(slid.sum() / max(int(moved.sum()), 1))
+
+
+def sliding_parts(p: "Perception", min_edge: float = 0.75, min_slid: float = 0.5) -> list[tuple[str, int, int, float]]:
+    """Parts of ``p`` whose features sit on straight image edges (at least ``min_edge`` of them)
+    and moved along those edges (at least ``min_slid`` of the moving ones): (name, trajectories,
+    edge trajectories, fraction slid)."""
+    out = []
+    for part in p.parts:
+        mem = np.flatnonzero(p.clustering.labels == part.cluster)
+        e, slid = edge_sliding(p.trajectories, mem)
+        if len(mem) and e >= min_edge and slid >= min_slid:
+            out.append((part.name, len(mem), int(round(e * len(mem))), slid))
+    return out
 
 
 def _position_only(part: "Part") -> "Part":

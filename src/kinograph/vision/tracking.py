@@ -139,6 +139,27 @@ class _IdMap:
             self.a[ids] = np.asarray(values).reshape(len(ids), -1) if self.width > 1 else np.asarray(values).reshape(-1, 1)
 
 
+def working_scale(width: int, height: int, work_size: tuple[int, int]) -> float:
+    """The factor (≤ 1) that fits a ``width`` × ``height`` image into ``work_size`` (aspect kept);
+    1 for a smaller image or ``work_size`` (0, 0)."""
+    w, h = work_size
+    if w <= 0 or h <= 0:
+        return 1.0
+    return min(1.0, w / width, h / height)
+
+
+def scaled_camera(camera, s: float):
+    """The pinhole camera of the image resized by ``s`` (pixel centres kept: u' + ½ = s (u + ½))."""
+    if s == 1.0:
+        return camera
+    from dataclasses import replace
+
+    W, H = max(1, int(round(camera.width * s))), max(1, int(round(camera.height * s)))
+    sx, sy = W / camera.width, H / camera.height
+    return replace(camera, fx=camera.fx * sx, fy=camera.fy * sy, cx=(camera.cx + 0.5) * sx - 0.5,
+                   cy=(camera.cy + 0.5) * sy - 0.5, width=W, height=H)
+
+
 def _make_detector(cfg: VisionConfig):
     if cfg.detector == "fast":
         return cv2.FastFeatureDetector_create(threshold=12, nonmaxSuppression=True)
@@ -160,7 +181,8 @@ class FeatureTracker:
 
     def __init__(self, camera, config: VisionConfig = VisionConfig()):
         self.cfg = config
-        self.intr = camera
+        self.scale = working_scale(camera.width, camera.height, config.work_size)
+        self.intr = scaled_camera(camera, self.scale)  # the images features are tracked in
         self._detector = _make_detector(config)
         self._prev_pyr = None
         self._cell_of = None
@@ -183,6 +205,12 @@ class FeatureTracker:
         """Process one frame: rgb (H, W, 3) uint8, depth (H, W) metres, tag_mask (H, W) bool or None."""
         cfg = self.cfg
         gray = rgb if rgb.ndim == 2 else cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+        if self.scale < 1.0:  # to the working size: the pixel-based settings mean the same at any resolution
+            size = (self.intr.width, self.intr.height)
+            gray = cv2.resize(gray, size, interpolation=cv2.INTER_AREA)
+            depth = cv2.resize(np.ascontiguousarray(depth, dtype=np.float32), size, interpolation=cv2.INTER_NEAREST)
+            if tag_mask is not None:  # a pixel touched by a tag stays a tag pixel
+                tag_mask = cv2.resize(tag_mask.astype(np.uint8) * 255, size, interpolation=cv2.INTER_AREA) > 0
         win = (cfg.klt_window, cfg.klt_window)
         pyr = gray  # (the Python binding cannot take prebuilt pyramids)
         H, W = gray.shape
@@ -244,7 +272,8 @@ class FeatureTracker:
         self._frame_col.extend(np.full(k, self._frame, np.int32))
         self._track_col.extend(self._ids[ok].astype(np.int32))
         self._xyz_col.extend(X[ok].astype(np.float32))
-        self._uv_col.extend(self._pts[ok].astype(np.float32))
+        uv = self._pts[ok] if self.scale == 1.0 else (self._pts[ok] + 0.5) / self.scale - 0.5  # input pixels
+        self._uv_col.extend(uv.astype(np.float32))
         self._prev_pyr = pyr
         self._frame += 1
 
