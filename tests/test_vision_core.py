@@ -299,3 +299,13 @@ def test_edge_sliding_tells_features_that_slid_along_their_edge():
     assert run((1.0, 0.0), 0.05) == (1.0, 0.0)    # moved across it: what KLT does see
     assert run((0.0, 1.0), 0.6) == (0.0, 0.0)     # corners moving down: a real motion
     assert run((0.0, 0.1), 0.05) == (1.0, 0.0)    # under 3 px in all: not judged
+
+
+def test_vertical_of_an_image_smaller_than_one_patch_is_unknown():
+    """QA (session 14): a 24x18 demo crashed (negative dimensions) in the vertical's estimate."""
+    from kinograph.io.demo import Camera
+    from kinograph.vision.gravity import estimate_up
+
+    for w, h in ((24, 18), (17, 13), (31, 31)):
+        cam = Camera(fx=20.0, fy=20.0, cx=w / 2 - 0.5, cy=h / 2 - 0.5, width=w, height=h)
+        assert estimate_up(np.full((h, w), 1.5, np.float32), cam) is None

@@ -31,10 +31,12 @@ def surface_normals(depth: np.ndarray, camera, window: int = 31, step: int = 8,
     their flatness (k,) — the plane's RMS residual over the patch's extent (small = planar; a
     patch across a depth edge is not). Patches with a missing reading or too little extent are
     left out."""
+    H, W = depth.shape
+    if H < window or W < window:  # (an image smaller than one patch has no patch)
+        return np.zeros((0, 3)), np.zeros(0)
     z = cv2.medianBlur(np.ascontiguousarray(depth, dtype=np.float32), 5).astype(np.float64)
     valid = np.isfinite(z) & (z > 0.1) & (z < max_depth)
     z = np.where(valid, z, 0.0)
-    H, W = z.shape
     u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
     X = (u - camera.cx) / camera.fx * z
     Y = (v - camera.cy) / camera.fy * z
