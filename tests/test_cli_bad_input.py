@@ -459,3 +459,20 @@ def test_an_output_the_os_refuses_is_named_before_the_work(tmp_path, monkeypatch
     monkeypatch.setattr(tempfile, "TemporaryFile", refuse)
     code, _, err = cli(["bench", "--preset", "mini", "--out", str(tmp_path / "b"), "--no-progress"])
     one_line(code, err, f"{tmp_path}: cannot write here (Read-only file system)")
+
+
+def test_error_after_the_progress_bar_is_one_line_on_a_pipe(tiny, tmp_path):
+    """QA (session 14): with stderr redirected, an error raised after the progress bar started came
+    after a blank line (the transient bar cannot be erased off a terminal)."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    demo = tmp_path / "demo"
+    shutil.copytree(tiny, demo)
+    (demo / "depth" / "000005.png").write_bytes((demo / "mask" / "000005.png").read_bytes()
+                                               if (demo / "mask").is_dir() else b"not a png")
+    r = subprocess.run([sys.executable, "-m", "kinograph", "learn", str(demo), "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, env={**os.environ, "COLUMNS": "100"})
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and r.stderr.startswith("kinograph: "), repr(r.stderr)

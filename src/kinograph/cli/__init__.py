@@ -40,11 +40,14 @@ def console(stderr: bool = False):
 
 def progress_bar(*extra, enabled: bool = True, label: str = "{task.description}"):
     """Every command's progress bar: on stderr (stdout keeps only results), transient, with the
-    description, a bar, done/total and the elapsed time, then ``extra`` columns."""
+    description, a bar, done/total and the elapsed time, then ``extra`` columns. Only on a
+    terminal: redirected to a file or a pipe it cannot be erased, and an error after it would not
+    be the one line scripts read (QA: a blank line came first)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+    err = console(stderr=True)
     return Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), *extra,
-                    console=console(stderr=True), transient=True, disable=not enabled)
+                    console=err, transient=True, disable=not enabled or not err.is_terminal)
 
 
 # Command modules register themselves on `app` / `bench_app` when imported.
