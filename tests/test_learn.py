@@ -217,8 +217,17 @@ def test_no_part_says_why(door, tmp_path, cli):
     for f in (zero / "depth").glob("*.png"):
         cv2.imwrite(str(f), np.zeros((H, W), np.uint16))
     code, _, err = cli(["learn", str(zero), "--out", str(tmp_path / "o1")])
-    assert code == 2 and "depth/000000.png: no depth readings" in err, err
+    assert code == 2 and err.startswith(f"kinograph: {zero / 'depth' / '000000.png'}: no depth readings"), err
     assert len(err.strip().splitlines()) == 1
+    # a depth_scale ten times too small leaves the depth in range: the no-part line says so
+    import json
+
+    near = _copy_demo(door, tmp_path / "near", n=10)  # (frames before the door moves)
+    cam = json.loads((near / "camera.json").read_text())
+    cam["depth_scale"] /= 10
+    (near / "camera.json").write_text(json.dumps(cam))
+    code, _, err = cli(["learn", str(near), "--out", str(tmp_path / "o3")])
+    assert code == 3 and "median depth reading of the first image is" in err and "check depth_scale" in err, err
 
     two = _copy_demo(door, tmp_path / "two", n=2)
     code, _, err = cli(["learn", str(two), "--out", str(tmp_path / "o2")])

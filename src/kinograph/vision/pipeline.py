@@ -19,6 +19,7 @@ import math
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -1081,7 +1082,18 @@ def no_parts_error(path, p: Perception, config: VisionConfig = VisionConfig()) -
     from kinograph.errors import InputError, NoPartsError
 
     why = why_no_parts(p, config)
-    return (InputError if _input_at_fault(p, config) else NoPartsError)(f"{path}: no moving part found: {why}")
+    if _input_at_fault(p, config):  # the file at fault first, not "no moving part found"
+        if why.startswith("depth/"):
+            return InputError(f"{Path(path) / why}")
+        return InputError(f"{path}: {why}")
+    med = p.stats.get("depth_median_m", 0.0)
+    if med and not NEAR_DEPTH <= med <= FAR_DEPTH:  # a depth_scale off by 10 leaves the depth in range
+        why += (f"; the median depth reading of the first image is {med:.2g} m — if the scene is not that "
+                f"{'near' if med < NEAR_DEPTH else 'far'}, check depth_scale in camera.json")
+    return NoPartsError(f"{path}: no moving part found: {why}")
+
+
+NEAR_DEPTH, FAR_DEPTH = 0.4, 5.0  # metres: a scene nearer or farther in the median is worth a word
 
 
 def _input_at_fault(p: Perception, config: VisionConfig) -> bool:
