@@ -276,3 +276,21 @@ def test_frames_larger_than_the_working_size_are_tracked_downscaled():
     assert len(parts) == 1
     (err,) = match_parts({p.name: p.track for p in parts}, _truth(scene, ["door"], T))
     assert err.translation_median < 0.01 and np.degrees(err.rotation_median) < 1.0
+
+
+def test_frames_without_depth_are_reported():
+    """QA (session 14): a dropped depth frame (all zeros, common on real sensors) changed the
+    answer without a word. Vision lists such frames (learn prints them, perceive --json has them)."""
+    from dataclasses import replace as _replace
+
+    T = 30
+    scene = S.door_scene(INTR, T, angle=0.8, hand=False)
+
+    def dropped():
+        for f in S.frames(scene, T, np.random.default_rng(0)):
+            yield _replace(f, depth=np.zeros_like(f.depth)) if f.index in (5, 17) else f
+
+    _, _, stats = track_frames(dropped(), INTR, VisionConfig())
+    assert stats["depth_dropouts"] == [5, 17]
+    _, _, stats = track_frames(S.frames(scene, T, np.random.default_rng(0)), INTR, VisionConfig())
+    assert stats["depth_dropouts"] == []

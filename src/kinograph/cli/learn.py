@@ -121,6 +121,17 @@ def position_only_lines(perception) -> list[str]:
             f"is not observable; its joints were fitted on its positions" for name in position_only_parts(perception)]
 
 
+def dropout_lines(perception) -> list[str]:
+    """One line when frames had (almost) no depth reading — a sensor's dropped frames: their
+    features were not lifted to 3-D, and a part seen only around them is weaker for it."""
+    frames = perception.stats.get("depth_dropouts") or []
+    if not frames:
+        return []
+    names = ", ".join(f"depth/{f:06d}.png" for f in frames[:5]) + (", ..." if len(frames) > 5 else "")
+    return [f"{len(frames)} frame{'s' if len(frames) > 1 else ''} without depth readings ({names}; dropped by the "
+            f"sensor?): no feature was lifted to 3-D there"]
+
+
 def sliding_lines(perception) -> list[str]:
     """One line per part whose features are mostly on straight image edges and moved along them
     (vision.pipeline.sliding_parts): its motion, and the joint fitted to it, are unreliable."""
@@ -191,7 +202,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
     report = caption_report(result.fusion) if captioned else []
     if captioned and not report:
         report = ["no part named with a motion verb: vision alone decided every joint"]
-    coverage = coverage_lines(graph) + sliding_lines(result.perception)
+    coverage = coverage_lines(graph) + sliding_lines(result.perception) + dropout_lines(result.perception)
     with output_dir(out, force=force) as tmp:
         extra = {
             "demo": str(demo_path),

@@ -1163,6 +1163,8 @@ def perception_to_dict(p: Perception, with_tracks: bool = True) -> dict[str, Any
                       "frames_seen": r.frames_seen, **{k: float(v) for k, v in r.detail.items()}} for r in p.rejected],
         "n_trajectories": int(p.trajectories.n_tracks),
         "up": None if p.up is None else [float(x) for x in p.up],
+        "depth_dropouts": [int(f) for f in p.stats.get("depth_dropouts", [])],  # frames without depth
+        "sliding_parts": [name for name, *_ in sliding_parts(p)],  # features slid along image edges?
         "timings_s": {k: round(float(v), 4) for k, v in p.timings.items()},
     }
     for part in p.parts:

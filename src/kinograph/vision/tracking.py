@@ -139,6 +139,9 @@ class _IdMap:
             self.a[ids] = np.asarray(values).reshape(len(ids), -1) if self.width > 1 else np.asarray(values).reshape(-1, 1)
 
 
+DROPOUT_FRACTION = 0.01  # a frame with depth readings on fewer pixels than this has dropped out
+
+
 def working_scale(width: int, height: int, work_size: tuple[int, int]) -> float:
     """The factor (≤ 1) that fits a ``width`` × ``height`` image into ``work_size`` (aspect kept);
     1 for a smaller image or ``work_size`` (0, 0)."""
@@ -198,12 +201,15 @@ class FeatureTracker:
         self._last_frame = _IdMap(1, np.int64, -1)
         self._last_xyz = _IdMap(3, np.float64, np.nan)
         self._edge = _IdMap(3, np.float32, np.nan)
-        self.stats = {"jump_cut": 0, "detected": 0, "fb_rejected": 0, "tag_rejected": 0, "lift_rejected": 0, "observations": 0}
+        self.stats = {"jump_cut": 0, "detected": 0, "fb_rejected": 0, "tag_rejected": 0, "lift_rejected": 0, "observations": 0,
+                      "depth_dropouts": []}  # frames with (almost) no depth reading: a sensor's dropped frame
 
     # -- per frame ---------------------------------------------------------------------------
     def step(self, rgb: np.ndarray, depth: np.ndarray, tag_mask: np.ndarray | None = None) -> None:
         """Process one frame: rgb (H, W, 3) uint8, depth (H, W) metres, tag_mask (H, W) bool or None."""
         cfg = self.cfg
+        if np.count_nonzero(depth > 0) < DROPOUT_FRACTION * depth.size:
+            self.stats["depth_dropouts"].append(self._frame)
         gray = rgb if rgb.ndim == 2 else cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
         if self.scale < 1.0:  # to the working size: the pixel-based settings mean the same at any resolution
             size = (self.intr.width, self.intr.height)
