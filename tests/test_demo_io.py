@@ -523,3 +523,14 @@ def test_recorder_variants_read_as_their_pixels(tmp_path):
     assert np.array_equal(f1.rgb, frames[1][0])
     assert np.array_equal(f0.tag_mask, frames[0][2]) and f0.tag_mask.any()
     assert f1.depth[5, 5] == 0.0 and f1.depth[6, 6] > 0
+
+
+def test_stale_intrinsics_are_doubted():
+    """QA (session 14): frames resized to 320x240 with the 640x480 camera.json (only width and
+    height edited) put the principal point in the image's corner; nothing said so."""
+    from kinograph.io.demo import camera_warnings
+
+    assert camera_warnings(Camera(fx=525, fy=525, cx=319.5, cy=239.5, width=640, height=480)) == []
+    (w,) = camera_warnings(Camera(fx=525, fy=525, cx=319.5, cy=239.5, width=320, height=240), "d/camera.json")
+    assert w.startswith("d/camera.json: the principal point (cx, cy) = (319.5, 239.5) is far from the centre")
+    assert camera_warnings(Camera(fx=525, fy=525, cx=330.0, cy=250.0, width=640, height=480)) == []  # a real offset

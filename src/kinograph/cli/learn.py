@@ -121,6 +121,15 @@ def position_only_lines(perception) -> list[str]:
             f"is not observable; its joints were fitted on its positions" for name in position_only_parts(perception)]
 
 
+def _warn_camera(demo) -> None:
+    import sys
+
+    from kinograph.io.demo import camera_warnings
+
+    for line in camera_warnings(demo.camera, str(demo.path / "camera.json")):
+        print(f"kinograph: warning: {line}", file=sys.stderr)
+
+
 def dropout_lines(perception) -> list[str]:
     """One line when frames had (almost) no depth reading — a sensor's dropped frames: their
     features were not lifted to 3-D, and a part seen only around them is weaker for it."""
@@ -191,6 +200,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
     check_output_dir(out, force, inputs=[*demo_inputs(demo_path), captions_file])
     opts = _learn_options(language, backend, up)
     demo = Demo.open(demo_path)
+    _warn_camera(demo)
     text = _pick_caption(demo, caption, captions_file)
     t0 = time.perf_counter()
     with progress_bar() as prog:

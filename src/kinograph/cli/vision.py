@@ -67,6 +67,9 @@ def perceive(
     if out is not None:
         check_output_dir(out, force, inputs=demo_inputs(demo))
     d = Demo.open(demo)
+    from kinograph.cli.learn import _warn_camera
+
+    _warn_camera(d)
     cfg = VisionConfig(detector=detector, max_features=max_features, seed=seed)
     ctx, cb = _progress("perceive", progress)
     with ctx:

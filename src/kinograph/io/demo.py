@@ -426,6 +426,17 @@ def read_text_file(path: str | os.PathLike, encoding: str = "utf-8-sig") -> str:
 NO_READING_MAX = 65535  # a depth value read as "no reading", like 0
 
 
+def camera_warnings(camera: "Camera", where: str = "camera.json") -> list[str]:
+    """Doubts about intrinsics that pass validation: a principal point far from the image centre
+    (over a fifth of the image off) — most often intrinsics written for another resolution."""
+    dx = camera.cx - (camera.width - 1) / 2
+    dy = camera.cy - (camera.height - 1) / 2
+    if abs(dx) > 0.2 * camera.width or abs(dy) > 0.2 * camera.height:
+        return [f"{where}: the principal point (cx, cy) = ({camera.cx:g}, {camera.cy:g}) is far from the centre of "
+                f"the {camera.width}x{camera.height} image: intrinsics for another resolution?"]
+    return []
+
+
 def _to_rgb8(img: np.ndarray, path: Path) -> np.ndarray:
     """A colour frame as read (gray, BGR or BGRA; 8- or 16-bit) as (H, W, 3) uint8 RGB. 16-bit
     values that all fit in 8 bits are taken as 8-bit values (an 8-bit image saved as 16-bit);
