@@ -311,3 +311,12 @@ def test_a_poor_urdf_replay_is_flagged():
     assert lines == ["part1: the model reproduces its perceived motion poorly (URDF replay median 125 mm): its joint "
                      "type, axis or range may be wrong — see the overlay"]
     assert replay_warnings({"parts": {}}) == []
+
+
+def test_learn_api_takes_a_path_and_a_blank_caption(door):
+    """QA (session 14): ``learn("my-door")`` failed with AttributeError ('str' has no n_frames),
+    and ``learn(demo, "   ")`` raised where ``learn(demo, "")`` is vision alone."""
+    from kinograph.pipeline import learn
+
+    r = learn(str(door.path), "   ")
+    assert r.mentions == [] and [j.type for j in r.graph.joints] == ["revolute"]

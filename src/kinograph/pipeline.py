@@ -8,6 +8,7 @@ Everything is in ``camera0``: the camera frame of the first image, OpenCV axes, 
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field, replace
 from typing import Callable
 
@@ -56,13 +57,15 @@ def check_options(options: LearnOptions) -> None:
 
 
 def learn(
-    demo: Demo,
+    demo: Demo | str | os.PathLike,
     caption: str | None = None,
     options: LearnOptions = LearnOptions(),
     progress: Callable[[int, int], None] | None = None,
     perception: Perception | None = None,
 ) -> LearnResult:
-    """Learn the kinematic graph of the object moved in ``demo`` (narrated by ``caption``)."""
+    """Learn the kinematic graph of the object moved in ``demo`` (a Demo or its directory),
+    narrated by ``caption`` (None, empty or blank: vision alone)."""
+    demo = demo if isinstance(demo, Demo) else Demo.open(demo)
     check_options(options)                                                         # before the long vision step
     perception = perception or perceive(demo, options.vision, progress)             # D_v
     if perception.n_parts == 0:
@@ -84,6 +87,6 @@ def scene_fusion_config(config: FusionConfig, perception: Perception) -> FusionC
 
 
 def _mentions(caption: str | None, options: LearnOptions) -> list[Mention]:
-    if not caption or options.language == "none":
+    if not caption or not caption.strip() or options.language == "none":
         return []
     return ground_caption(caption, make_grounder(options.language, options.backend))

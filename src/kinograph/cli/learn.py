@@ -256,6 +256,10 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
             console.print(f"caption ({language}): {text}")
             for line in report:
                 console.print(f"  {line}", markup=False)
+        else:  # (say so: a missing or empty captions.txt is easy to miss)
+            console.print(f"caption: none (no --caption, and {demo_path / 'captions.txt'} "
+                          f"{'has no caption' if (demo_path / 'captions.txt').exists() else 'does not exist'}): "
+                          f"vision alone decided", markup=False)
         console.print(replay_line(replay), markup=False)
         for line in poor:
             console.print(line, markup=False)
