@@ -44,7 +44,9 @@ def bench(
             raise InputError(f"--data {data}: no such dataset directory")
         preset = dataset_preset(data)  # a dataset rendered by `kinograph dataset` names its preset
         if preset is None:
-            raise InputError(f"--data {data}: its index.json names no preset: give --preset paper|mini")
+            has_index = (data / "index.json").is_file()
+            raise InputError(f"--data {data}: {'its index.json names no preset' if has_index else 'no index.json (not written by kinograph dataset)'}: "
+                             f"give --preset paper|mini (which preset's tables to print)")
     if preset is None:
         given = [g for g in _given_options(ctx) if g != "--progress"]  # display only: help as before
         if given:

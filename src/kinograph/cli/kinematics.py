@@ -202,7 +202,7 @@ def fit(
 
 @app.command()
 def structure(
-    files: list[Path] = typer.Argument(..., help="K part tracks, one per file: row for row synchronized, or with times (a t column) on any clocks."),
+    files: list[Path] = typer.Argument(..., help="K part tracks, one per file: row for row synchronized, or with times (a CSV t column, JSON timestamps) on any clocks."),
     as_json: bool = typer.Option(False, "--json", help="Print the kinematic graph as JSON."),
     sigma_pos: Optional[str] = typer.Option(None, "--sigma-pos", help=SIGMA_POS_HELP, metavar="M"),
     sigma_rot: Optional[str] = typer.Option(None, "--sigma-rot", help=SIGMA_ROT_HELP, metavar="RAD"),

@@ -137,7 +137,7 @@ class Camera:
         # silently sheared
         for c, n in (("cx", "width"), ("cy", "height")):
             if not -0.5 <= vals[c] <= vals[n] - 0.5:
-                raise InputError(f"{where}: {c} = {vals[c]:g} lies outside the image (0 … {vals[n] - 1} px "
+                raise InputError(f"{where}: {c} = {vals[c]:g} lies outside the image (-0.5 … {vals[n] - 0.5:g} px "
                                  f"for {n} {vals[n]})")
         return cls(**vals)
 
