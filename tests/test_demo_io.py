@@ -104,8 +104,10 @@ def test_bad_json(tmp_path):
         Demo.open(tmp_path)
     _write(tmp_path)
     (tmp_path / "groundtruth.json").write_text("[1, 2")
+    demo = Demo.open(tmp_path)  # read when first needed: perceive, which never needs it, is not stopped
+    assert demo.has_groundtruth and demo.n_frames == 3
     with pytest.raises(InputError, match="groundtruth.json:1: invalid JSON"):
-        Demo.open(tmp_path)
+        demo.groundtruth
 
 
 def test_camera_missing_key(tmp_path):
@@ -386,18 +388,30 @@ def test_captions_not_utf8(tmp_path):
     cap = tmp_path / "captions.txt"
     cap.write_text("Open the door.\n", encoding="utf-16")
     with pytest.raises(InputError) as e:
-        Demo.open(tmp_path)
+        Demo.open(tmp_path).captions  # (read when first needed)
     assert str(e.value) == f"{cap}:1: not UTF-8 text (UTF-16: save it as UTF-8)"
     cap.write_bytes("Open the door.\n".encode("utf-16-le"))  # no BOM: valid UTF-8, but NUL bytes
     with pytest.raises(InputError, match=r"captions.txt:1: not UTF-8 text \(NUL bytes: UTF-16 or a binary file\?\)$"):
-        Demo.open(tmp_path)
+        Demo.open(tmp_path).captions
     cap.write_bytes("Open the door.\nÖffne die Tür.\n".encode("latin-1"))
     with pytest.raises(InputError, match=r"captions.txt:2: not UTF-8 text \(byte 0xd6\)$"):
-        Demo.open(tmp_path)
+        Demo.open(tmp_path).captions
     cap.unlink()
     cap.mkdir()
     with pytest.raises(InputError, match=r"captions.txt: is a directory, expected a text file$"):
-        Demo.open(tmp_path)
+        Demo.open(tmp_path).captions
+
+
+def test_perceive_is_not_stopped_by_files_it_does_not_read(tmp_path, cli):
+    """QA (session 14): perceive refused a demo whose captions.txt was UTF-16 or whose
+    groundtruth.json was malformed, neither of which it reads; learn --caption likewise."""
+    _write(tmp_path, n=10)
+    (tmp_path / "captions.txt").write_text("Open the door.\n", encoding="utf-16")
+    (tmp_path / "groundtruth.json").write_text("{broken")
+    code, out, err = cli(["perceive", str(tmp_path), "--json", "--no-progress"])
+    assert code in (0, 3) and "captions.txt" not in err and "groundtruth.json" not in err, err
+    code, out, err = cli(["learn", str(tmp_path), "--out", str(tmp_path.parent / "o")])
+    assert code == 2 and "captions.txt:1: not UTF-8 text" in err, err  # (learn reads the caption)
 
 
 def test_camera_json_not_utf8(tmp_path):

@@ -517,7 +517,8 @@ def _check_frame_dir(d: Path, pattern: re.Pattern, what: str, kind: str, rgb_fil
     if not files:
         if by_ext:
             found = ", ".join(_plural(len(v), f"{ext} file") for ext, v in sorted(by_ext.items(), key=lambda kv: -len(kv[1])))
-            why = ": JPEG is 8-bit and lossy" if set(by_ext) <= set(_JPEG_EXTS) else ""
+            why = ((": JPEG is 8-bit and lossy" if sub == "depth" else ": JPEG is lossy (blurred tag edges)")
+                   if set(by_ext) <= set(_JPEG_EXTS) else "")
             raise InputError(f"{d}: {what} must be {kind} (found {found}{why})")
         if other:
             raise InputError(f"{d}: no frames named NNNNNN.png (found {_plural(len(other), 'other file')}, "
@@ -539,15 +540,20 @@ def _check_frame_dir(d: Path, pattern: re.Pattern, what: str, kind: str, rgb_fil
     return [files[s] for s in stems]
 
 
+_ON_DISK = object()  # (Demo: groundtruth.json exists and is read when first needed)
+
+
 class Demo:
     """A demonstration directory, validated on :meth:`open`; frames are read lazily from disk.
 
     Attributes: ``path``, ``camera`` (:class:`Camera`), ``n_frames``, ``captions`` (list of str,
     empty without captions.txt), ``has_mask``, ``has_groundtruth``; property ``groundtruth``
-    (:class:`GroundTruth` or None, parsed on first access).
+    (:class:`GroundTruth` or None, parsed on first access). captions.txt and groundtruth.json are
+    read when first asked for: a command that needs neither (``perceive``) is not stopped by a
+    bad one.
     """
 
-    def __init__(self, path: Path, camera: Camera, names: list[str], captions: list[str],
+    def __init__(self, path: Path, camera: Camera, names: list[str], captions: list[str] | None,
                  has_mask: bool, gt_raw: Any | None, rgb_files: list[str] | None = None,
                  depth_files: list[str] | None = None, mask_files: list[str] | None = None):
         self.path = path
@@ -556,10 +562,30 @@ class Demo:
         self._rgb_files = list(rgb_files or names)  # the colour files (PNG or JPEG) behind the frame names
         self._depth_files = list(depth_files or names)  # the depth / mask PNGs (.png in any case)
         self._mask_files = list(mask_files or names)
-        self.captions = captions
+        self._captions = captions  # None: captions.txt, read on first access
         self.has_mask = has_mask
-        self._gt_raw = gt_raw
+        self._gt_raw = gt_raw  # _ON_DISK: groundtruth.json, read on first access
         self._gt: GroundTruth | None = None
+
+    @property
+    def captions(self) -> list[str]:
+        if self._captions is None:
+            cap_path = self.path / "captions.txt"
+            caps: list[str] = []
+            if cap_path.exists():
+                text = read_text_file(cap_path)  # utf-8-sig: a Windows editor's BOM is not part of a caption
+                caps = [ln.strip() for ln in text.splitlines() if ln.strip()]
+            self._captions = caps
+        return self._captions
+
+    @captions.setter
+    def captions(self, value: list[str]) -> None:
+        self._captions = list(value)
+
+    def _groundtruth_raw(self) -> Any | None:
+        if self._gt_raw is _ON_DISK:
+            self._gt_raw = _read_json(self.path / "groundtruth.json")
+        return self._gt_raw
 
     @classmethod
     def open(cls, path: str | os.PathLike) -> "Demo":
@@ -592,14 +618,8 @@ class Demo:
         depth_files = _check_frame_dir(p / "depth", _FRAME_RE, "depth", "16-bit PNG", rgb_files)
         mask_files = _check_frame_dir(p / "mask", _FRAME_RE, "mask", "8-bit PNG", rgb_files, optional=True)
         has_mask = mask_files is not None
-        captions: list[str] = []
-        cap_path = p / "captions.txt"
-        if cap_path.exists():
-            text = read_text_file(cap_path)  # utf-8-sig: a Windows editor's BOM is not part of a caption
-            captions = [ln.strip() for ln in text.splitlines() if ln.strip()]
-        gt_path = p / "groundtruth.json"
-        gt_raw = _read_json(gt_path) if gt_path.exists() else None
-        return cls(p, camera, rgb, captions, has_mask, gt_raw, rgb_files, depth_files, mask_files)
+        gt_raw = _ON_DISK if (p / "groundtruth.json").exists() else None
+        return cls(p, camera, rgb, None, has_mask, gt_raw, rgb_files, depth_files, mask_files)
 
     @property
     def n_frames(self) -> int:
@@ -617,7 +637,7 @@ class Demo:
         if self._gt_raw is None:
             return None
         if self._gt is None:
-            gt = parse_groundtruth(self._gt_raw, str(self.path / "groundtruth.json"))
+            gt = parse_groundtruth(self._groundtruth_raw(), str(self.path / "groundtruth.json"))
             for name, tr in gt.parts.items():
                 if len(tr) != self.n_frames:
                     raise InputError(
