@@ -183,7 +183,7 @@ def replay_line(replay: dict, against: str = "perceived poses") -> str:
 
 
 def run_learn(demo_path: Path, caption, captions_file, language: str, backend: str, out: Path, force: bool,
-              console, quiet: bool = False, up: str | None = None):
+              console, quiet: bool = False, up: str | None = None, progress: bool = True):
     """Learn one demo and write graph.json, model.urdf and overlay.png atomically into ``out``."""
     from kinograph.export import write_graph_json, write_urdf
     from kinograph.export.urdf import link_names
@@ -203,7 +203,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
     _warn_camera(demo)
     text = _pick_caption(demo, caption, captions_file)
     t0 = time.perf_counter()
-    with progress_bar() as prog:
+    with progress_bar(enabled=progress) as prog:
         task = prog.add_task("vision: tracking features", total=demo.n_frames)
         result = learn(demo, text, opts, progress=lambda done, total: prog.update(task, completed=done, total=total))
     elapsed = time.perf_counter() - t0
@@ -285,13 +285,14 @@ def learn(
         "The vertical (against gravity) in the camera frame of the first image, held as a joint-axis prior: "
         "'auto' (default) estimates it from the first depth image, 'none' leaves every axis free, X,Y,Z gives it "
         "(e.g. from the robot's IMU).")),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar on stderr (a terminal only)."),
 ) -> None:
     """Learn the kinematic model of the object in DEMO: vision → model fitting → language → fusion.
 
     Writes graph.json (camera frame of the first image, OpenCV axes, metres), model.urdf and overlay.png.
     """
     out = out or Path(f"learned-{demo.resolve().name}")
-    run_learn(demo, caption, captions_file, language, backend, out, force, make_console(), up=up)
+    run_learn(demo, caption, captions_file, language, backend, out, force, make_console(), up=up, progress=progress)
 
 
 # The demo's scene per built-in object: one demo of the paper preset (`kinograph dataset --preset
