@@ -548,3 +548,4 @@ def test_stale_intrinsics_are_doubted():
     (w,) = camera_warnings(Camera(fx=525, fy=525, cx=319.5, cy=239.5, width=320, height=240), "d/camera.json")
     assert w.startswith("d/camera.json: the principal point (cx, cy) = (319.5, 239.5) is far from the centre")
     assert camera_warnings(Camera(fx=525, fy=525, cx=330.0, cy=250.0, width=640, height=480)) == []  # a real offset
+    assert camera_warnings(Camera(fx=525, fy=525, cx=319.5, cy=239.5, width=848, height=480))  # 640x480 on 848x480

@@ -229,6 +229,13 @@ def test_no_part_says_why(door, tmp_path, cli):
     code, _, err = cli(["learn", str(near), "--out", str(tmp_path / "o3")])
     assert code == 3 and "median depth reading of the first image is" in err and "check depth_scale" in err, err
 
+    # QA (session 14): depth only in the first frame read as "the object never moves" (exit 3)
+    dead = _copy_demo(door, tmp_path / "dead", n=20)
+    for f in sorted((dead / "depth").glob("*.png"))[1:]:
+        cv2.imwrite(str(f), np.zeros((H, W), np.uint16))
+    code, _, err = cli(["learn", str(dead), "--out", str(tmp_path / "o4")])
+    assert code == 2 and err.startswith(f"kinograph: {dead / 'depth'}: 19 of 20 frames have no depth readings"), err
+
     two = _copy_demo(door, tmp_path / "two", n=2)
     code, _, err = cli(["learn", str(two), "--out", str(tmp_path / "o2")])
     assert code == 2 and "only 2 frames" in err, err

@@ -428,10 +428,11 @@ NO_READING_MAX = 65535  # a depth value read as "no reading", like 0
 
 def camera_warnings(camera: "Camera", where: str = "camera.json") -> list[str]:
     """Doubts about intrinsics that pass validation: a principal point far from the image centre
-    (over a fifth of the image off) — most often intrinsics written for another resolution."""
+    (over a tenth of the image off; real cameras' are within a few per cent) — most often
+    intrinsics written for another resolution (640x480's on 848x480 frames: 12 %)."""
     dx = camera.cx - (camera.width - 1) / 2
     dy = camera.cy - (camera.height - 1) / 2
-    if abs(dx) > 0.2 * camera.width or abs(dy) > 0.2 * camera.height:
+    if abs(dx) > 0.1 * camera.width or abs(dy) > 0.1 * camera.height:
         return [f"{where}: the principal point (cx, cy) = ({camera.cx:g}, {camera.cy:g}) is far from the centre of "
                 f"the {camera.width}x{camera.height} image: intrinsics for another resolution?"]
     return []

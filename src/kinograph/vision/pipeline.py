@@ -1086,6 +1086,12 @@ def no_parts_error(path, p: Perception, config: VisionConfig = VisionConfig()) -
         if why.startswith("depth/"):
             return InputError(f"{Path(path) / why}")
         return InputError(f"{path}: {why}")
+    dropped = p.stats.get("depth_dropouts") or []
+    if len(dropped) > 0.5 * p.n_frames:  # most depth frames empty: the input, not the scene
+        return InputError(f"{Path(path) / 'depth'}: {len(dropped)} of {p.n_frames} frames have no depth readings "
+                          f"({_frame_names(dropped)}): a part cannot be tracked in 3-D")
+    if dropped:
+        why += f"; {len(dropped)} frame{'s' if len(dropped) > 1 else ''} without depth readings ({_frame_names(dropped)})"
     med = p.stats.get("depth_median_m", 0.0)
     if med and not NEAR_DEPTH <= med <= FAR_DEPTH:  # a depth_scale off by 10 leaves the depth in range
         why += (f"; the median depth reading of the first image is {med:.2g} m — if the scene is not that "
@@ -1094,6 +1100,10 @@ def no_parts_error(path, p: Perception, config: VisionConfig = VisionConfig()) -
 
 
 NEAR_DEPTH, FAR_DEPTH = 0.4, 5.0  # metres: a scene nearer or farther in the median is worth a word
+
+
+def _frame_names(frames: list[int], k: int = 3) -> str:
+    return ", ".join(f"depth/{f:06d}.png" for f in frames[:k]) + (", ..." if len(frames) > k else "")
 
 
 def _input_at_fault(p: Perception, config: VisionConfig) -> bool:
