@@ -173,7 +173,7 @@ def test_track_in_millimetres_is_refused(tmp_path):
     glitch[20] = [0.4, -0.3, 12.0]
     h = tmp_path / "glitch.log"
     h.write_text("\n".join(" ".join(f"{v:.3f}" for v in row) for row in glitch) + "\n")
-    with pytest.raises(InputError, match=r"glitch\.log:21: a pose 1\d.\d m from the track's median, while 90 % of the "
+    with pytest.raises(InputError, match=r"glitch\.log:21: a pose 10 m from the track's median, while 90 % of the "
                                          r"track spans 0\.\d+ m: a glitch\?"):
         read_track(h)
 
