@@ -549,3 +549,21 @@ def test_stale_intrinsics_are_doubted():
     assert w.startswith("d/camera.json: the principal point (cx, cy) = (319.5, 239.5) is far from the centre")
     assert camera_warnings(Camera(fx=525, fy=525, cx=330.0, cy=250.0, width=640, height=480)) == []  # a real offset
     assert camera_warnings(Camera(fx=525, fy=525, cx=319.5, cy=239.5, width=848, height=480))  # 640x480 on 848x480
+
+
+def test_twelve_bit_colour_in_sixteen_bit_pngs(tmp_path):
+    """QA (session 14): 12-bit colour (values up to 4095) saved as 16-bit PNGs read nearly black
+    (top 8 bits) and vision found nothing; the scaling is decided once per demo, so a frame with
+    one hot pixel is not scaled differently from the others."""
+    import cv2
+
+    frames = _write(tmp_path, n=2)
+    for i, (rgb, _, _) in enumerate(frames):
+        img = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR).astype(np.uint16) * 16  # 12-bit values
+        if i == 1:
+            img[0, 0, 0] = 65535  # a hot pixel
+        cv2.imwrite(str(tmp_path / "rgb" / f"{i:06d}.png"), img)
+    demo = Demo.open(tmp_path)
+    f0, f1 = demo.read_frame(0), demo.read_frame(1)
+    assert np.abs(f0.rgb.astype(int) - frames[0][0]).max() <= 1
+    assert np.abs(f1.rgb[1:].astype(int) - frames[1][0][1:]).max() <= 1

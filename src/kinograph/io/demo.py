@@ -438,14 +438,22 @@ def camera_warnings(camera: "Camera", where: str = "camera.json") -> list[str]:
     return []
 
 
-def _to_rgb8(img: np.ndarray, path: Path) -> np.ndarray:
+def colour_shift(img16: np.ndarray) -> int:
+    """Bits to drop from a 16-bit colour image to get 8: 0 when its values fit in 8 bits (an 8-bit
+    image saved as 16-bit), 4 when they fit in 12 (a 12-bit sensor's values), else 8."""
+    m = int(img16.max(initial=0))
+    return 0 if m <= 255 else 4 if m <= 4095 else 8
+
+
+def _to_rgb8(img: np.ndarray, path: Path, shift: int | None = None) -> np.ndarray:
     """A colour frame as read (gray, BGR or BGRA; 8- or 16-bit) as (H, W, 3) uint8 RGB. 16-bit
-    values that all fit in 8 bits are taken as 8-bit values (an 8-bit image saved as 16-bit);
-    otherwise the top 8 bits are kept."""
+    values lose ``shift`` bits (default: :func:`colour_shift` of this image; a Demo decides it
+    once, on the first 16-bit frame, so that every frame of a video is scaled alike)."""
     import cv2
 
     if img.dtype == np.uint16:
-        img = img.astype(np.uint8) if int(img.max(initial=0)) <= 255 else (img >> 8).astype(np.uint8)
+        s = colour_shift(img) if shift is None else shift
+        img = np.clip(img >> s, 0, 255).astype(np.uint8)
     elif img.dtype != np.uint8:
         raise InputError(f"{path}: colour must be 8-bit (or 16-bit) per channel, got {img.dtype}")
     if img.ndim == 2:
@@ -567,6 +575,7 @@ class Demo:
         self.has_mask = has_mask
         self._gt_raw = gt_raw  # _ON_DISK: groundtruth.json, read on first access
         self._gt: GroundTruth | None = None
+        self._rgb_shift: int | None = None  # 16-bit colour: bits dropped, decided on the first such frame
 
     @property
     def captions(self) -> list[str]:
@@ -660,7 +669,9 @@ class Demo:
         img = cv2.imread(str(rp), cv2.IMREAD_UNCHANGED)
         if img is None:
             raise InputError(f"{rp}: unreadable {'PNG' if rp.suffix.lower() == '.png' else 'JPEG'}")
-        rgb = _to_rgb8(img, rp)
+        if img.dtype == np.uint16 and self._rgb_shift is None:
+            self._rgb_shift = colour_shift(img)
+        rgb = _to_rgb8(img, rp, self._rgb_shift)
         dp = self.path / "depth" / self._depth_files[i]
         raw = cv2.imread(str(dp), cv2.IMREAD_UNCHANGED)
         if raw is None:
