@@ -362,6 +362,12 @@ def test_emphasis_capitals_and_punctuation_runs(caption, expected):
     # a plural subject's base form after a semicolon (parsed as an object) or as the root
     ("The kid rolls the toy car forward; its wheels spin.", [("toy car", "roll"), ("wheels", "spin")]),
     ("He pushes the cart; its wheels turn.", [("cart", "push"), ("wheels", "turn")]),
+    ("The wheels rotate; the frame moves forward.", [("wheels", "rotate"), ("frame", "move")]),
+    # a noun tagged a verb before the real verb ("handle"/VBP), and "its back"
+    ("The door handle rotates.", [("door handle", "rotate")]),
+    ("The door handle turns.", [("door handle", "turn")]),
+    ("Its back tilts.", [("back", "tilt")]),
+    ("The doors open.", [("doors", "open")]),
 ])
 def test_small_clauses_and_verbs_tagged_as_nouns(caption, expected):
     from kinograph.language.parsing import parse_caption

@@ -165,24 +165,25 @@ def parse_many(captions: list[str]) -> list[list[VerbNoun]]:
     return _parse([sentence_case(check_caption(c, f"caption {i + 1}")) for i, c in enumerate(captions)])
 
 
-# the word parsed in place of a part noun "back" the tagger takes for an adverb
+# the word parsed in place of a part noun the tagger takes for an adverb ("back") or a verb ("handle")
 _BACK_STAND_IN = "panel"
 
 
 def _parse(texts: list[str]) -> list[list[VerbNoun]]:
     """Parse and extract; a text with "back" as a part noun ("the chair back tilts", "the
     chair's back reclines" — the small model tags it an adverb and the verb a plural noun) is
-    parsed again with a noun the model knows in its place, and the mentions keep "back"."""
+    parsed again with a noun the model knows in its place, and the mentions keep "back"; so is a
+    noun the model took for a verb before the real one ("the door *handle* rotates")."""
     nlp = load_spacy()
     docs = list(nlp.pipe(texts))
     out = []
     for text, doc in zip(texts, docs):
-        backs = _back_nouns(doc)
-        if not backs:
+        nouns = sorted(set(_back_nouns(doc) + _verb_tagged_nouns(doc)))
+        if not nouns:
             out.append(_extract(doc))
             continue
         pieces, last = [], 0
-        for i in backs:
+        for i in nouns:
             t = doc[i]
             stand_in = _BACK_STAND_IN.capitalize() if t.text[0].isupper() else _BACK_STAND_IN
             pieces += [text[last:t.idx], stand_in]
@@ -191,8 +192,31 @@ def _parse(texts: list[str]) -> list[list[VerbNoun]]:
         if len(doc2) != len(doc):  # (the stand-in is one token like "back": never expected)
             out.append(_extract(doc))
             continue
-        out.append(_extract(doc2, {i: doc[i].text for i in backs}))
+        out.append(_extract(doc2, {i: doc[i].text for i in nouns}))
     return out
+
+
+def _verb_tagged_nouns(doc: Any) -> list[int]:
+    """Indices of nouns the tagger took for a verb between a noun and a motion verb: "the door
+    *handle* rotates" / "turns" (handle/VBP, the real verb a plural noun or a verb after it)."""
+    from lemminflect import getLemma
+
+    wl = word_lists()
+    found = []
+    for t in doc:
+        if t.tag_ not in ("VB", "VBP") or t.i == 0 or t.i + 1 >= len(doc):
+            continue
+        prev, nxt = doc[t.i - 1], doc[t.i + 1]
+        if not (prev.pos_ in ("NOUN", "PROPN") or prev.tag_ in _NOUN_TAGS) or prev.tag_ in ("NNS", "NNPS"):
+            continue  # (after a plural noun a base-form verb is a verb: "the doors open")
+        if nxt.tag_ not in ("NNS", "VBZ"):
+            continue
+        lemmas = getLemma(nxt.text.lower(), upos="VERB") or (nxt.text.lower(),)
+        after = doc[nxt.i + 1] if nxt.i + 1 < len(doc) else None
+        ends = after is None or after.is_punct or after.pos_ in ("CCONJ", "SCONJ", "ADV", "ADP", "ADJ")
+        if ends and any(m in wl.motion_verbs for m in lemmas):
+            found.append(t.i)
+    return found
 
 
 def _back_nouns(doc: Any) -> list[int]:
@@ -209,8 +233,8 @@ def _back_nouns(doc: Any) -> list[int]:
         prev, nxt = doc[t.i - 1], doc[t.i + 1]
         if prev.tag_ == "POS" and prev.i > 0:
             prev = doc[prev.i - 1]
-        if not (prev.pos_ in ("NOUN", "PROPN") or prev.tag_ in _NOUN_TAGS):
-            continue
+        if not (prev.pos_ in ("NOUN", "PROPN") or prev.tag_ in _NOUN_TAGS or prev.tag_ == "PRP$"):
+            continue  # ("the chair back", "the chair's back", "its back")
         low = nxt.text.lower()
         lemmas = getLemma(low, upos="VERB") or (low,)
         if low in ("is", "was", "gets", "got") or any(m in wl.motion_verbs for m in lemmas):
@@ -257,7 +281,7 @@ class _Analysis:
             if low in self.wl.motion_verbs and (
                     (t.dep_ == "conj" and self._clause_end_after_compound(t))
                     or (self._clause_ends_after(t) and plural_subject and (
-                        t.dep_ == "ROOT"
+                        t.dep_ in ("ROOT", "ccomp")  # "The wheels rotate; the frame moves."
                         # "He rolls the car forward; its wheels spin.": a new clause after a
                         # semicolon or comma parsed as the object of the previous verb
                         or (t.dep_ in ("dobj", "appos") and t.head.i < t.i
