@@ -127,6 +127,9 @@ def tags(
 
     check_input_dir(demo)
     d = Demo.open(demo)
+    from kinograph.cli.learn import _warn_camera
+
+    _warn_camera(d)  # (tag poses use the intrinsics)
     ctx, cb = _progress("tags", progress)
     with ctx:
         res = tag_graph(d, progress=cb)
