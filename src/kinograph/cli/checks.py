@@ -149,3 +149,13 @@ def check_finite(value: float | None, option: str, low: float | None = None, hig
         raise InputError(f"{option}: must be {'>' if low_open else '≥'} {low:g}, got {value:g}")
     if high is not None and value > high:
         raise InputError(f"{option}: must be ≤ {high:g}, got {value:g}")
+
+
+def warn_camera(demo) -> None:
+    """A warning line on stderr for each doubt about the demo's intrinsics (io.demo.camera_warnings)."""
+    import sys
+
+    from kinograph.io.demo import camera_warnings
+
+    for line in camera_warnings(demo.camera, str(demo.path / "camera.json")):
+        print(f"kinograph: warning: {line}", file=sys.stderr)

@@ -121,15 +121,6 @@ def position_only_lines(perception) -> list[str]:
             f"is not observable; its joints were fitted on its positions" for name in position_only_parts(perception)]
 
 
-def _warn_camera(demo) -> None:
-    import sys
-
-    from kinograph.io.demo import camera_warnings
-
-    for line in camera_warnings(demo.camera, str(demo.path / "camera.json")):
-        print(f"kinograph: warning: {line}", file=sys.stderr)
-
-
 def dropout_lines(perception) -> list[str]:
     """One line when frames had (almost) no depth reading — a sensor's dropped frames: their
     features were not lifted to 3-D, and a part seen only around them is weaker for it."""
@@ -190,7 +181,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
     from kinograph.export.overlay import overlay_png
     from kinograph.export.replay import replay_summary
     from kinograph.fusion import caption_names, caption_report, name_notes
-    from kinograph.cli.checks import check_input_dir, check_output_dir, demo_inputs
+    from kinograph.cli.checks import check_input_dir, check_output_dir, demo_inputs, warn_camera
     from kinograph.io.atomic import output_dir, write_bytes
     from kinograph.io.demo import Demo
     from kinograph.pipeline import learn
@@ -200,7 +191,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
     check_output_dir(out, force, inputs=[*demo_inputs(demo_path), captions_file])
     opts = _learn_options(language, backend, up)
     demo = Demo.open(demo_path)
-    _warn_camera(demo)
+    warn_camera(demo)
     text = _pick_caption(demo, caption, captions_file)
     t0 = time.perf_counter()
     with progress_bar(enabled=progress) as prog:

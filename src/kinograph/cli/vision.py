@@ -67,9 +67,9 @@ def perceive(
     if out is not None:
         check_output_dir(out, force, inputs=demo_inputs(demo))
     d = Demo.open(demo)
-    from kinograph.cli.learn import _warn_camera
+    from kinograph.cli.checks import warn_camera
 
-    _warn_camera(d)
+    warn_camera(d)
     cfg = VisionConfig(detector=detector, max_features=max_features, seed=seed)
     ctx, cb = _progress("perceive", progress)
     with ctx:
@@ -127,9 +127,9 @@ def tags(
 
     check_input_dir(demo)
     d = Demo.open(demo)
-    from kinograph.cli.learn import _warn_camera
+    from kinograph.cli.checks import warn_camera
 
-    _warn_camera(d)  # (tag poses use the intrinsics)
+    warn_camera(d)  # (tag poses use the intrinsics)
     ctx, cb = _progress("tags", progress)
     with ctx:
         res = tag_graph(d, progress=cb)
