@@ -230,3 +230,24 @@ def test_a_stray_first_pose_is_not_the_joints_zero(kind):
     lo, hi = r.range
     assert abs(lo) < tol and abs(hi - want) < tol, r.range
     assert np.nanmedian(np.abs(r.q[1:30])) < tol
+
+
+def test_an_outlier_pose_does_not_move_later_angles_to_another_branch():
+    """QA (session 14): one glitch row on cabinet_one/001.log turned its 0…84° door into
+    −24…329° (np.unwrap followed the outlier: out by more than π, back by less, every later angle
+    moved by 2π) and then into 0…27° (the poses after it on the wrong branch became outliers)."""
+    from kinograph.kinematics.models import unwrap_robust
+    from kinograph.io.tracks import read_track
+    from pathlib import Path
+
+    q = np.radians([0.0, 10, 20, 205, 30, 40])
+    assert np.degrees(np.unwrap(q))[-1] == pytest.approx(-320.0)  # the trap
+    ok = np.array([1, 1, 1, 0, 1, 1], bool)
+    assert np.degrees(unwrap_robust(q, ok)) == pytest.approx([0, 10, 20, -155, 30, 40])
+    log = Path(__file__).resolve().parents[1] / "src/kinograph/data/real-tracks/cabinet_one/001.log"
+    tr = read_track(log)
+    P = tr.positions.copy()
+    P[20] = [0.4, -0.3, 12.0]
+    best = fit_all(PoseTrack(P)).best
+    assert best.type == "revolute"
+    assert np.degrees(best.range) == pytest.approx(np.degrees(fit_all(tr).best.range), abs=1.0)

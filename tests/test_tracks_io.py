@@ -168,14 +168,17 @@ def test_track_in_millimetres_is_refused(tmp_path):
         read_track(g, units="mm", max_span=1.0)
     with pytest.raises(InputError, match=r"--units: expected one of m, cm, mm, got 'km'"):
         read_track(f, units="km")
-    # QA (session 14): one glitch row 12 m off a metre track got the advice to read it in cm / mm
+    # QA (session 14): one glitch row 12 m off a metre track got the advice to read it in cm / mm;
+    # it is named and fitted as the outlier it is
     glitch = metres.copy()
     glitch[20] = [0.4, -0.3, 12.0]
     h = tmp_path / "glitch.log"
     h.write_text("\n".join(" ".join(f"{v:.3f}" for v in row) for row in glitch) + "\n")
-    with pytest.raises(InputError, match=r"glitch\.log:21: a pose 10 m from the track's median, while 90 % of the "
-                                         r"track spans 0\.\d+ m: a glitch\?"):
-        read_track(h)
+    with pytest.warns(UserWarning, match=r"glitch\.log:21: a pose 10 m from the track's median, while 90 % of the "
+                                         r"track spans 0\.\d+ m: a glitch\? \(fitted as an outlier\)"):
+        tr = read_track(h)
+    fit = fit_all(tr)
+    assert fit.best.type == "prismatic" and fit.best.range == pytest.approx((0.0, 0.3), abs=0.01)
 
 
 def test_units_option_of_fit_and_structure(tmp_path, cli):

@@ -65,17 +65,16 @@ def read_track(path: str | Path, min_poses: int = 3, max_span: float | None = MA
     span = float(np.linalg.norm(np.ptp(P, axis=0)))
     if max_span is not None and span > max_span:
         # the unit is wrong only when the bulk of the track spans that far; a glitch row or two
-        # far off (a tracker's jump) is named instead (a pose metres away from the rest also
-        # stretches the outlier model's extent and so bends the fit: left to the user to remove)
+        # far off (a tracker's jump) is an outlier the fit allows for: named, and fitted so
         lo, hi = np.percentile(P, [5, 95], axis=0)
         bulk = float(np.linalg.norm(hi - lo))
         if bulk <= max_span:
             c = np.median(P, axis=0)
             far = int(np.argmax(np.linalg.norm(P - c, axis=1)))
             row = np.flatnonzero(track.valid)[far]
-            raise InputError(f"{_at(path, lines[row])}: a pose {np.linalg.norm(P[far] - c):.3g} m from the track's "
-                             f"median, while 90 % of the track spans {bulk:.3g} m: a glitch? (remove it, or write the "
-                             f"row as NaN: unseen)")
+            warnings.warn(f"{_at(path, lines[row])}: a pose {np.linalg.norm(P[far] - c):.3g} m from the track's median, "
+                          f"while 90 % of the track spans {bulk:.3g} m: a glitch? (fitted as an outlier)")
+            return track
         smaller = [u for u, f in UNITS.items() if f < UNITS[units] and span * f / UNITS[units] <= max_span]
         hint = (f"another unit? {' or '.join(f'--units {u}' for u in smaller)}" if smaller
                 else f"in {', '.join(UNITS)} it spans more than {max_span:g} m")

@@ -228,6 +228,27 @@ def thin_frames(tracks: list[PoseTrack], sp: float, sr: float) -> np.ndarray:
 # likelihood
 
 
+def unwrap_robust(q: np.ndarray, ok: np.ndarray | None = None) -> np.ndarray:
+    """``np.unwrap`` of angles ``q`` that outliers cannot derail: the poses ``ok`` (inliers) are
+    unwrapped among themselves and every other pose goes on the branch nearest the preceding
+    inlier's (the first inlier's before it). Plain ``np.unwrap`` follows every pose: an outlier
+    more than π from its neighbours moves all later angles by 2π (a glitch row turned a door's
+    0…84° into −24…329°)."""
+    q = np.asarray(q, dtype=float)
+    if ok is None or len(q) == 0:
+        return np.unwrap(q)
+    ok = np.asarray(ok, dtype=bool) & np.isfinite(q)
+    if ok.sum() < 2 or ok.all():
+        return np.unwrap(q)
+    idx = np.flatnonzero(ok)
+    qi = np.unwrap(q[idx])
+    pos = np.clip(np.searchsorted(idx, np.arange(len(q)), side="right") - 1, 0, len(idx) - 1)
+    ref = qi[pos]
+    out = q + 2 * np.pi * np.round((ref - q) / (2 * np.pi))
+    out[idx] = qi
+    return out
+
+
 def _inlier_logpdf(d2p, d2r, sp, sr, has_rot):
     """Log density of the Gaussian inlier model; d2p = |Δp|²/σp², d2r = |Δr|²/σr²."""
     ll = -0.5 * d2p - 1.5 * np.log(2 * np.pi * sp * sp)
@@ -365,7 +386,7 @@ class _Model:
     def refine(self, prm, P, Q, w, sp, sr, config):
         raise NotImplementedError
 
-    def finalize(self, prm, q, P, Q, q0=None):
+    def finalize(self, prm, q, P, Q, q0=None, inlier=None):
         """Re-zero q at ``q0``, the configuration at the start of the track in the current
         parametrisation (:func:`_stray_start`; default: the first observation's), orient the axis; return
         (prm, q, axis, origin, extras)."""
@@ -391,7 +412,7 @@ class _Model:
         v = self.speed(prm, sp, sr, has_rot)
         if v is None:
             return 0.0, 0.0, None
-        qq = np.unwrap(q) if self.name == "revolute" else q
+        qq = unwrap_robust(q, inlier) if self.name == "revolute" else q
         sel = qq[inlier] if inlier.sum() >= 2 else qq
         lo, hi = np.quantile(sel, [0.005, 0.995])
         return float(lo), float(hi), v
@@ -425,7 +446,10 @@ class _Model:
         ll = _inlier_logpdf(d2p, d2r, sp, sr, has_rot)
         if v is None:
             return q, d2p, d2r, ll, (lo, hi, weights)
-        qq = np.unwrap(q) if self.name == "revolute" else q
+        # (without an inlier mask, the poses near the model: a pose far off, at an angle more than π
+        # from its neighbours', must not carry the later ones to another branch)
+        near = inlier if inlier is not None else d2p + d2r <= 9.0 * (2 if has_rot else 1)
+        qq = unwrap_robust(q, near) if self.name == "revolute" else q
         # along the motion: the residuals above are at the projection q̂; for q uniform over
         # [lo, hi], in noise units s = v q the density of s(q̂) is (Φ(s_hi − s) − Φ(s_lo − s)) / L
         # (L = v Δq) — ≈ 1 / L inside a long range, a Gaussian about the range for a short one
@@ -519,7 +543,7 @@ class Rigid(_Model):
         ws = w / w.sum()
         return {"p": ws @ P, "o": None if Q is None else se3.mean_quat(Q, w)}
 
-    def finalize(self, prm, q, P, Q, q0=None):
+    def finalize(self, prm, q, P, Q, q0=None, inlier=None):
         extras = {"position": prm["p"]}
         if prm["o"] is not None:
             extras["orientation"] = se3.canonical_quat(prm["o"])
@@ -566,7 +590,7 @@ class Prismatic(_Model):
             a = -a
         return {"c": m, "a": a, "o": None if Q is None else se3.mean_quat(Q, w)}
 
-    def finalize(self, prm, q, P, Q, q0=None):
+    def finalize(self, prm, q, P, Q, q0=None, inlier=None):
         q0 = float(q[0]) if q0 is None else q0  # along the old axis, from the old c
         a = prm["a"] if np.median(q - q0) >= 0 else -prm["a"]
         c = prm["c"] + q0 * prm["a"]
@@ -791,8 +815,8 @@ class Revolute(_Model):
             return prm
         return out
 
-    def finalize(self, prm, q, P, Q, q0=None):
-        q = np.unwrap(q)
+    def finalize(self, prm, q, P, Q, q0=None, inlier=None):
+        q = unwrap_robust(q, inlier)
         c0, a, u, y, r = self._frame(prm)
         o = prm["o"]
         q0 = float(q[0]) if q0 is None else q0
@@ -941,9 +965,10 @@ def _fit(track: PoseTrack, t: PoseTrack, type: str, model: "_Model", config: Fit
         logL, w, gamma = _em(ll_in, ll_out, config.em_iterations)
     # the zero: the start of the track, judged on every valid pose (the kept ones skip pauses)
     q_pre, d2p_pre, d2r_pre = model.sq_residuals(prm, P_all, Q_all, sp, sr)
-    q_pre = np.unwrap(q_pre) if type == "revolute" else q_pre  # on q's branch: both start at pose 0
-    q0 = _stray_start(q_pre, np.nan_to_num(d2p_pre + d2r_pre, nan=np.inf) <= tau2, model.speed(prm, sp, sr, has_rot))
-    prm, q, axis, origin, extras = model.finalize(prm, q, P, Q, q0)
+    ok_pre = np.nan_to_num(d2p_pre + d2r_pre, nan=np.inf) <= tau2
+    q_pre = unwrap_robust(q_pre, ok_pre) if type == "revolute" else q_pre  # on q's branch: both start at pose 0
+    q0 = _stray_start(q_pre, ok_pre, model.speed(prm, sp, sr, has_rot))
+    prm, q, axis, origin, extras = model.finalize(prm, q, P, Q, q0, inlier=w > 0.5)
     lo, hi, _ = model.latent(prm, q, w > 0.5, sp, sr, has_rot)  # same span, re-zeroed q
     rest_w = span[2]
 
@@ -951,7 +976,7 @@ def _fit(track: PoseTrack, t: PoseTrack, type: str, model: "_Model", config: Fit
     res_all = model.sq_residuals(prm, P_all, Q_all, sp, sr)
     q_all = res_all[0]
     if type == "revolute":  # finalize put q = 0 at the first pose, or at the start on its branch
-        q_all = np.unwrap(q_all)
+        q_all = unwrap_robust(q_all, np.nan_to_num(res_all[1] + res_all[2], nan=np.inf) <= tau2)
         q_all = q_all - (q_all[0] if q0 is None else 2 * np.pi * np.round(q_all[0] / (2 * np.pi)))
     _, d2p_all, d2r_all, a_all, span_all = model.score(
         prm, P_all, Q_all, None, sp, sr, has_rot, residuals=(q_all, res_all[1], res_all[2]), span=(lo, hi),
