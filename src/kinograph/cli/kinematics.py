@@ -60,14 +60,6 @@ def parse_up(value: str | None) -> tuple[float, float, float] | None:
 UNITS_HELP = "Position unit of the track files: m, cm or mm (results are in metres)."
 
 
-def _check_units(units: str) -> None:
-    from kinograph.errors import InputError
-    from kinograph.io.tracks import UNITS
-
-    if units not in UNITS:
-        raise InputError(f"--units: expected one of {', '.join(UNITS)}, got {units!r}")
-
-
 def _read_tracks(files: list[Path], units: str = "m"):
     from kinograph.io.tracks import read_track
 
@@ -128,7 +120,9 @@ def fit(
     from kinograph.kinematics import FitConfig, fit_all
 
     check_seed(seed)
-    _check_units(units)
+    from kinograph.io.tracks import check_units
+
+    check_units(units)
     cfg = FitConfig(
         sigma_pos=_sigma(sigma_pos, FitConfig.sigma_pos, "--sigma-pos"),
         sigma_rot=_sigma(sigma_rot, FitConfig.sigma_rot, "--sigma-rot"),
@@ -223,7 +217,9 @@ def structure(
     from kinograph.cli.checks import check_seed
 
     check_seed(seed)
-    _check_units(units)
+    from kinograph.io.tracks import check_units
+
+    check_units(units)
     for f in files:  # a missing file is named before the count is judged
         if not f.exists():
             raise InputError(f"{f}: no such file")

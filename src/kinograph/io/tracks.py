@@ -37,13 +37,18 @@ MAX_SPAN = 10.0  # metres
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}  # position unit of a track file -> metres
 
 
+def check_units(units: str) -> None:
+    """``units`` is one of :data:`UNITS` (one line naming the option otherwise)."""
+    if units not in UNITS:
+        raise InputError(f"--units: expected one of {', '.join(UNITS)}, got {units!r}")
+
+
 def read_track(path: str | Path, min_poses: int = 3, max_span: float | None = MAX_SPAN,
                units: str = "m") -> PoseTrack:
     """Read one track file; raise :class:`InputError` (``FILE:LINE: problem``) on bad input
     (``max_span``: refuse positions spanning more metres than this; None = no limit). ``units``:
     the file's position unit (``m``, ``cm``, ``mm``); the track returned is in metres."""
-    if units not in UNITS:
-        raise InputError(f"--units: expected one of {', '.join(UNITS)}, got {units!r}")
+    check_units(units)
     path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: no such file")
