@@ -39,9 +39,9 @@ def _pick_caption(demo, caption: Optional[str], captions_file: Optional[Path]) -
             raise InputError("--caption: the caption is empty")
         return caption
     if captions_file is not None:
-        from kinograph.io.demo import read_text_file  # worded like a demo's own captions.txt
+        from kinograph.io.demo import read_captions  # read like a demo's own captions.txt
 
-        lines = [ln.strip() for ln in read_text_file(captions_file).splitlines() if ln.strip()]
+        lines = read_captions(captions_file)
         if not lines:
             raise InputError(f"{captions_file}: no caption in the file")
         return lines[0]

@@ -465,6 +465,12 @@ def _to_rgb8(img: np.ndarray, path: Path, shift: int | None = None) -> np.ndarra
     raise InputError(f"{path}: colour image with {img.shape[2]} channels (expected 1, 3 or 4)")
 
 
+def read_captions(path: str | os.PathLike) -> list[str]:
+    """The non-blank lines of a captions file, stripped (UTF-8; a Windows editor's BOM and CRLF
+    line ends are not part of a caption)."""
+    return [ln.strip() for ln in read_text_file(path).splitlines() if ln.strip()]
+
+
 def _read_json(path: Path) -> Any:
     text = read_text_file(path)  # utf-8-sig: a Windows editor's byte-order mark is not JSON's concern
     try:
@@ -581,16 +587,8 @@ class Demo:
     def captions(self) -> list[str]:
         if self._captions is None:
             cap_path = self.path / "captions.txt"
-            caps: list[str] = []
-            if cap_path.exists():
-                text = read_text_file(cap_path)  # utf-8-sig: a Windows editor's BOM is not part of a caption
-                caps = [ln.strip() for ln in text.splitlines() if ln.strip()]
-            self._captions = caps
+            self._captions = read_captions(cap_path) if cap_path.exists() else []
         return self._captions
-
-    @captions.setter
-    def captions(self, value: list[str]) -> None:
-        self._captions = list(value)
 
     def _groundtruth_raw(self) -> Any | None:
         if self._gt_raw is _ON_DISK:
