@@ -124,10 +124,12 @@ def position_only_lines(perception) -> list[str]:
 def dropout_lines(perception) -> list[str]:
     """One line when frames had (almost) no depth reading — a sensor's dropped frames: their
     features were not lifted to 3-D, and a part seen only around them is weaker for it."""
+    from kinograph.vision.pipeline import frame_names
+
     frames = perception.stats.get("depth_dropouts") or []
     if not frames:
         return []
-    names = ", ".join(f"depth/{f:06d}.png" for f in frames[:5]) + (", ..." if len(frames) > 5 else "")
+    names = frame_names(frames, 5)
     return [f"{len(frames)} frame{'s' if len(frames) > 1 else ''} without depth readings ({names}; dropped by the "
             f"sensor?): no feature was lifted to 3-D there"]
 

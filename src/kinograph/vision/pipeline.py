@@ -1083,15 +1083,12 @@ def no_parts_error(path, p: Perception, config: VisionConfig = VisionConfig()) -
 
     why = why_no_parts(p, config)
     if _input_at_fault(p, config):  # the file at fault first, not "no moving part found"
-        if why.startswith("depth/"):
+        if why.startswith("depth"):  # ("depth/000000.png: ...", "depth: 19 of 20 frames ...")
             return InputError(f"{Path(path) / why}")
         return InputError(f"{path}: {why}")
     dropped = p.stats.get("depth_dropouts") or []
-    if len(dropped) > 0.5 * p.n_frames:  # most depth frames empty: the input, not the scene
-        return InputError(f"{Path(path) / 'depth'}: {len(dropped)} of {p.n_frames} frames have no depth readings "
-                          f"({_frame_names(dropped)}): a part cannot be tracked in 3-D")
     if dropped:
-        why += f"; {len(dropped)} frame{'s' if len(dropped) > 1 else ''} without depth readings ({_frame_names(dropped)})"
+        why += f"; {len(dropped)} frame{'s' if len(dropped) > 1 else ''} without depth readings ({frame_names(dropped)})"
     med = p.stats.get("depth_median_m", 0.0)
     if med and not NEAR_DEPTH <= med <= FAR_DEPTH:  # a depth_scale off by 10 leaves the depth in range
         why += (f"; the median depth reading of the first image is {med:.2g} m — if the scene is not that "
@@ -1102,29 +1099,42 @@ def no_parts_error(path, p: Perception, config: VisionConfig = VisionConfig()) -
 NEAR_DEPTH, FAR_DEPTH = 0.4, 5.0  # metres: a scene nearer or farther in the median is worth a word
 
 
-def _frame_names(frames: list[int], k: int = 3) -> str:
+def frame_names(frames: list[int], k: int = 3) -> str:
+    """``depth/000005.png, depth/000017.png, ...``: the first ``k`` of ``frames``."""
     return ", ".join(f"depth/{f:06d}.png" for f in frames[:k]) + (", ..." if len(frames) > k else "")
 
 
 def _input_at_fault(p: Perception, config: VisionConfig) -> bool:
-    """Too few frames, or depth outside the working range in the first image (wrong depth_scale?)."""
+    """Too few frames, depth outside the working range in the first image (wrong depth_scale?),
+    or most frames without depth readings."""
     frac = p.stats.get("depth_in_range")
-    return p.n_frames < config.min_track_frames or (frac is not None and frac < 0.05)
+    return (p.n_frames < config.min_track_frames or (frac is not None and frac < 0.05)
+            or _mostly_dropped(p))
+
+
+def _mostly_dropped(p: Perception) -> bool:
+    """Over half the frames without depth readings: the input, not the scene."""
+    return len(p.stats.get("depth_dropouts") or []) > 0.5 * p.n_frames
 
 
 def why_no_parts(p: Perception, config: VisionConfig = VisionConfig()) -> str:
     """One line saying why ``p`` has no part: too few frames, depth outside the working range
-    (wrong depth_scale?), no trackable texture, or what the clusters were rejected for."""
+    (wrong depth_scale?), most frames without depth, no trackable texture, or what the clusters
+    were rejected for."""
     if p.n_frames < config.min_track_frames:
         return (f"only {p.n_frames} frame{'s' if p.n_frames != 1 else ''}; a part must be seen in at least "
                 f"{config.min_track_frames}")
-    if _input_at_fault(p, config):  # (and so the depth, the frames being enough)
-        frac = p.stats["depth_in_range"]
+    frac = p.stats.get("depth_in_range")
+    if frac is not None and frac < 0.05:  # the first depth image
         med = p.stats.get("depth_median_m", 0.0)
         if not med:
             return "depth/000000.png: no depth readings (every pixel is 0 = no reading)"
         return (f"depth/000000.png: {100 * frac:.1f} % of the pixels have depth in {config.min_depth:g}–"
                 f"{config.max_depth:g} m (median reading {med:.3g} m): check depth_scale in camera.json")
+    if _mostly_dropped(p):
+        dropped = p.stats["depth_dropouts"]
+        return (f"depth: {len(dropped)} of {p.n_frames} frames have no depth readings ({frame_names(dropped)}): "
+                f"a part cannot be tracked in 3-D")
     if p.trajectories.n_tracks == 0:
         return "no feature could be tracked in 3-D (images without texture?)"
     if not p.rejected:
