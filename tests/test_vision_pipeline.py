@@ -265,6 +265,14 @@ def test_frames_larger_than_the_working_size_are_tracked_downscaled():
     big = Intrinsics(525.0, 525.0, 319.5, 239.5, 640, 480)
     small = scaled_camera(big, 0.5)
     assert (small.width, small.height, small.fx, small.cx, small.cy) == (320, 240, 262.5, 159.5, 119.5)
+    # an odd size rounds the working size: pixels map back with its own factors, on the same ray
+    from kinograph.vision.tracking import FeatureTracker
+
+    odd = Intrinsics(600.0, 600.0, 320.5, 240.5, 641, 481)
+    tk = FeatureTracker(odd, VisionConfig())
+    u = np.array([100.0, 200.0])
+    X = tk.intr.backproject(u[0], u[1], 2.0)
+    assert np.allclose(odd.project(X), (u + 0.5) * tk._to_input - 0.5, atol=1e-9)
     T = 50
     scene = S.door_scene(big, T, angle=1.0, hand=False)
     frames = S.frames(scene, T, np.random.default_rng(0))

@@ -186,6 +186,8 @@ class FeatureTracker:
         self.cfg = config
         self.scale = working_scale(camera.width, camera.height, config.work_size)
         self.intr = scaled_camera(camera, self.scale)  # the images features are tracked in
+        # working pixels -> input pixels: the scaled camera's own factors (its size is rounded)
+        self._to_input = np.array([camera.width / self.intr.width, camera.height / self.intr.height])
         self._detector = _make_detector(config)
         self._prev_pyr = None
         self._cell_of = None
@@ -278,7 +280,7 @@ class FeatureTracker:
         self._frame_col.extend(np.full(k, self._frame, np.int32))
         self._track_col.extend(self._ids[ok].astype(np.int32))
         self._xyz_col.extend(X[ok].astype(np.float32))
-        uv = self._pts[ok] if self.scale == 1.0 else (self._pts[ok] + 0.5) / self.scale - 0.5  # input pixels
+        uv = self._pts[ok] if self.scale == 1.0 else (self._pts[ok] + 0.5) * self._to_input - 0.5  # input pixels
         self._uv_col.extend(uv.astype(np.float32))
         self._prev_pyr = pyr
         self._frame += 1
