@@ -434,7 +434,7 @@ class _Model:
         returned d2p adds that distance beyond the end (for the reported position error).
         With ``rest`` the latent q is a mixture: at rest at either end of the range or uniform
         over it (:func:`_rest_mixture`). ``residuals`` = a precomputed ``sq_residuals`` result;
-        ``span`` = (lo, hi) to reuse. The returned span is (lo, hi, the mixture's weights or None)."""
+        ``span`` = (lo, hi) to reuse (a revolute's q in ``residuals`` is taken as unwrapped). The returned span is (lo, hi, the mixture's weights or None)."""
         q, d2p, d2r = residuals if residuals is not None else self.sq_residuals(prm, P, Q, sp, sr)
         d2p = np.nan_to_num(d2p, nan=1e12)
         d2r = np.nan_to_num(d2r, nan=1e12)
@@ -446,10 +446,8 @@ class _Model:
         ll = _inlier_logpdf(d2p, d2r, sp, sr, has_rot)
         if v is None:
             return q, d2p, d2r, ll, (lo, hi, weights)
-        # (without an inlier mask, the poses near the model: a pose far off, at an angle more than π
-        # from its neighbours', must not carry the later ones to another branch)
-        near = inlier if inlier is not None else d2p + d2r <= 9.0 * (2 if has_rot else 1)
-        qq = unwrap_robust(q, near) if self.name == "revolute" else q
+        # precomputed residuals come with q on its branch already (_fit unwraps them among the inliers)
+        qq = unwrap_robust(q, inlier) if self.name == "revolute" and residuals is None else q
         # along the motion: the residuals above are at the projection q̂; for q uniform over
         # [lo, hi], in noise units s = v q the density of s(q̂) is (Φ(s_hi − s) − Φ(s_lo − s)) / L
         # (L = v Δq) — ≈ 1 / L inside a long range, a Gaussian about the range for a short one
