@@ -145,14 +145,23 @@ def _drop_runs(text: str) -> str:
 def _emphasis(word: str) -> bool:
     """A word in capitals that is an English function word or one of our motion verbs (any
     inflection): capitals for emphasis, not a name or an acronym."""
-    from lemminflect import getLemma
     from spacy.lang.en.stop_words import STOP_WORDS
 
     low = word.lower()
-    if low in STOP_WORDS:
-        return True
+    return low in STOP_WORDS or _motion_verb_form(low)
+
+
+def _motion_verb_form(word: str) -> bool:
+    """``word`` (lower case) is one of our motion verbs in some inflection ("swivels", "spin")."""
+    from lemminflect import getLemma
+
     motion = word_lists().motion_verbs
-    return low in motion or any(lem in motion for lem in getLemma(low, upos="VERB"))
+    return word in motion or any(lem in motion for lem in getLemma(word, upos="VERB"))
+
+
+def _nounish(t: Any) -> bool:
+    """Tagged a noun, by its part of speech or its fine tag (the two disagree at times)."""
+    return t.pos_ in ("NOUN", "PROPN") or t.tag_ in _NOUN_TAGS
 
 
 def parse_caption(caption: str, where: str = "caption") -> list[VerbNoun]:
@@ -166,7 +175,7 @@ def parse_many(captions: list[str]) -> list[list[VerbNoun]]:
 
 
 # the word parsed in place of a part noun the tagger takes for an adverb ("back") or a verb ("handle")
-_BACK_STAND_IN = "panel"
+_STAND_IN = "panel"
 
 
 def _parse(texts: list[str]) -> list[list[VerbNoun]]:
@@ -185,7 +194,7 @@ def _parse(texts: list[str]) -> list[list[VerbNoun]]:
         pieces, last = [], 0
         for i in nouns:
             t = doc[i]
-            stand_in = _BACK_STAND_IN.capitalize() if t.text[0].isupper() else _BACK_STAND_IN
+            stand_in = _STAND_IN.capitalize() if t.text[0].isupper() else _STAND_IN
             pieces += [text[last:t.idx], stand_in]
             last = t.idx + len(t.text)
         doc2 = nlp("".join(pieces) + text[last:])
@@ -199,22 +208,18 @@ def _parse(texts: list[str]) -> list[list[VerbNoun]]:
 def _verb_tagged_nouns(doc: Any) -> list[int]:
     """Indices of nouns the tagger took for a verb between a noun and a motion verb: "the door
     *handle* rotates" / "turns" (handle/VBP, the real verb a plural noun or a verb after it)."""
-    from lemminflect import getLemma
-
-    wl = word_lists()
     found = []
     for t in doc:
         if t.tag_ not in ("VB", "VBP") or t.i == 0 or t.i + 1 >= len(doc):
             continue
         prev, nxt = doc[t.i - 1], doc[t.i + 1]
-        if not (prev.pos_ in ("NOUN", "PROPN") or prev.tag_ in _NOUN_TAGS) or prev.tag_ in ("NNS", "NNPS"):
+        if not _nounish(prev) or prev.tag_ in ("NNS", "NNPS"):
             continue  # (after a plural noun a base-form verb is a verb: "the doors open")
         if nxt.tag_ not in ("NNS", "VBZ"):
             continue
-        lemmas = getLemma(nxt.text.lower(), upos="VERB") or (nxt.text.lower(),)
         after = doc[nxt.i + 1] if nxt.i + 1 < len(doc) else None
         ends = after is None or after.is_punct or after.pos_ in ("CCONJ", "SCONJ", "ADV", "ADP", "ADJ")
-        if ends and any(m in wl.motion_verbs for m in lemmas):
+        if ends and _motion_verb_form(nxt.text.lower()):
             found.append(t.i)
     return found
 
@@ -223,9 +228,6 @@ def _back_nouns(doc: Any) -> list[int]:
     """Indices of tokens "back" that name a part: right after a noun (or its "'s") and right
     before a motion verb's form ("tilts", "reclines", "is") the tagger did not take for a verb of
     "back" — "the chair back tilts", not "she pushes the chair back"."""
-    from lemminflect import getLemma
-
-    wl = word_lists()
     found = []
     for t in doc:
         if t.text.lower() != "back" or t.i == 0 or t.i + 1 >= len(doc) or t.pos_ in ("NOUN", "PROPN"):
@@ -233,11 +235,10 @@ def _back_nouns(doc: Any) -> list[int]:
         prev, nxt = doc[t.i - 1], doc[t.i + 1]
         if prev.tag_ == "POS" and prev.i > 0:
             prev = doc[prev.i - 1]
-        if not (prev.pos_ in ("NOUN", "PROPN") or prev.tag_ in _NOUN_TAGS or prev.tag_ == "PRP$"):
+        if not (_nounish(prev) or prev.tag_ == "PRP$"):
             continue  # ("the chair back", "the chair's back", "its back")
         low = nxt.text.lower()
-        lemmas = getLemma(low, upos="VERB") or (low,)
-        if low in ("is", "was", "gets", "got") or any(m in wl.motion_verbs for m in lemmas):
+        if low in ("is", "was", "gets", "got") or _motion_verb_form(low):
             found.append(t.i)
     return found
 
@@ -330,7 +331,7 @@ class _Analysis:
             # "the drawer slides shut", "the gate swings open": verb mis-tagged as the subject of
             # the resultative word, with the real subject as its compound
             if t.head.text.lower() in _RESULT_WORDS and any(
-                c.dep_ == "compound" and c.i < t.i and (c.pos_ in ("NOUN", "PROPN") or c.tag_ in _NOUN_TAGS)
+                c.dep_ == "compound" and c.i < t.i and _nounish(c)
                 for c in t.children
             ):
                 return lemma
@@ -387,7 +388,7 @@ class _Analysis:
         if t.i == 0:
             return False
         prev = self.doc[t.i - 1]
-        if not (prev.dep_ == "compound" and prev.head.i == t.i and (prev.pos_ in ("NOUN", "PROPN") or prev.tag_ in _NOUN_TAGS)):
+        if not (prev.dep_ == "compound" and prev.head.i == t.i and _nounish(prev)):
             return False
         return self._clause_ends_after(t)
 
@@ -415,7 +416,7 @@ class _Analysis:
 
     # --- nouns ------------------------------------------------------------------------------
     def _is_noun(self, t: Any) -> bool:
-        return (t.pos_ in ("NOUN", "PROPN") or t.tag_ in _NOUN_TAGS) and t.i not in self.repaired
+        return _nounish(t) and t.i not in self.repaired
 
     def _is_agent(self, t: Any) -> bool:
         return t.lemma_.lower() in self.wl.agents or t.text.lower() in self.wl.agents
@@ -528,7 +529,7 @@ class _Analysis:
             return objs, True
         subj_toks = [c for c in kids if c.dep_ in _SUBJ_DEPS and c.i not in self.of_subjects]
         if v.i in self.repaired and v.dep_ == "pobj" and (of_subj := self._of_subject(v)) is not None:
-            subj, agent = self._resolve_all([of_subj], relcl_head)
+            subj, _ = self._resolve_all([of_subj], relcl_head)
             return subj, False
         # tagger mistake: the subject attached as a compound/amod of the verb ("the seat spins"),
         # or an unknown noun tagged as an adjective right before the verb, its determiner attached
