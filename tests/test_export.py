@@ -167,6 +167,7 @@ def test_overlay_axis_moves_with_its_parent():
     """overlay.png shows a later frame; a backrest's hinge is drawn where the swivelled seat has
     carried it, a joint on the static scene where the graph puts it."""
     from kinograph.export.overlay import axis_at
+    from kinograph.kinematics.structure import zero_poses
     from kinograph.types import Joint
 
     n = 10
@@ -176,8 +177,58 @@ def test_overlay_axis_moves_with_its_parent():
     world = PoseTrack(np.zeros((n, 3)), np.tile([0, 0, 0, 1.0], (n, 1)))
     tracks = {"world": world, "seat": seat, "back": back}
     hinge = Joint("seat", "back", "revolute", np.array([0.0, 1, 0]), np.array([1.5, 0, 0]), (0.0, 0.3), np.zeros(n))
-    o, a = axis_at(hinge, tracks, n - 1)
+    zero = zero_poses([("world", "seat"), ("seat", "back")], tracks)
+    o, a = axis_at(hinge, tracks, n - 1, zero)
     assert np.allclose(o, [1.0, 0.5, 0.0]) and np.allclose(a, [-1.0, 0, 0])
     swivel = Joint("world", "seat", "revolute", np.array([0.0, 0, 1]), np.array([1.0, 0, 0]), (0.0, 1.5), np.zeros(n))
-    o, a = axis_at(swivel, tracks, n - 1)
+    o, a = axis_at(swivel, tracks, n - 1, zero)
     assert np.allclose(o, [1.0, 0, 0]) and np.allclose(a, [0, 0, 1.0])
+
+
+def _turning(axis, angle, pivot):
+    """(R, t) per frame of a rotation by ``angle`` (n,) about the line through ``pivot`` along ``axis``."""
+    from kinograph.kinematics import se3
+
+    R = se3.quat_to_matrix(se3.axis_angle_quat(np.asarray(axis, float), np.asarray(angle, float)))
+    return R, pivot - R @ pivot
+
+
+def test_a_part_first_seen_after_its_parent_moved_keeps_its_axis_at_the_zero(tmp_path):
+    """A door opens 70° (frames 10-60); its handle is first seen at frame 40, half open, and turns
+    45° about the door's normal (frames 70-100). The URDF's zero is the closed door: the handle's
+    axis there is the door's normal as it was closed (z), not as the half-open door held it (QA:
+    the axis came out turned by the door's 45° at frame 40, its pivot 0.58 m off, and the replay
+    183 mm off)."""
+    from kinograph.kinematics import se3
+    from kinograph.kinematics.structure import zero_poses
+
+    n = 120
+    t = np.arange(n)
+    hinge, pivot = np.array([0.0, 0.0, 2.0]), np.array([0.75, 0.0, 1.97])
+    Rd, td = _turning([0.0, 1.0, 0.0], np.radians(70) * np.clip((t - 10) / 50, 0, 1), hinge)
+    Rj, tj = _turning([0.0, 0.0, 1.0], np.radians(-45) * np.clip((t - 70) / 30, 0, 1), pivot)
+    Rh = Rd @ Rj  # the handle: the door's motion after its own turn about the pivot
+    th = np.einsum("nij,nj->ni", Rd, tj) + td
+
+    def track(R, tr, ref, first):
+        """The pipeline's convention: the reference point's path, the rotation since the first seen frame."""
+        valid = t >= first
+        pos = np.einsum("nij,j->ni", R, ref) + tr
+        q = se3.matrix_to_quat(R @ R[first].T)
+        return PoseTrack(pos, q, t / 30.0, valid)
+
+    world = PoseTrack(np.zeros((n, 3)), np.tile([0.0, 0, 0, 1], (n, 1)), t / 30.0)
+    tracks = {"world": world, "door": track(Rd, td, hinge + [0.4, 0.1, 0.0], 0),
+              "handle": track(Rh, th, pivot + [0.05, 0.0, 0.0], 40)}
+    graph = select_structure(tracks, FitConfig(sigma_pos=0.002, sigma_rot=0.01))
+    j = next(j for j in graph.joints if j.child == "handle")
+    assert j.parent == "door" and j.type == "revolute"
+    axis = np.asarray(j.axis, float)
+    assert np.degrees(np.arccos(min(1.0, abs(axis[2])))) < 0.5, axis
+    off = np.asarray(j.origin, float) - pivot
+    assert np.linalg.norm(off - (off @ axis) * axis) < 0.002, j.origin  # on the pivot's line
+    zero = zero_poses([(k.parent, k.child) for k in graph.joints], tracks)
+    assert np.allclose(se3.quat_to_matrix(zero["handle"][1]), Rd[40].T, atol=1e-9)  # carried back to the closed door
+    write_urdf(tmp_path / "m.urdf", graph)
+    med, mx, rot = replay_error(tmp_path / "m.urdf", graph, tracks)
+    assert mx < 1e-3 and rot < 1e-3, (med, mx, rot)

@@ -94,3 +94,63 @@ def test_graph_json_shape():
     for j in d["joints"]:
         assert {"parent", "child", "type", "axis", "origin", "range"} <= set(j)
         assert len(j["q"]) == 120
+
+
+def _chair(n=160, backrest_from=80):
+    """An office chair: the seat swivels 60° (frames 10-50) about a vertical axis; the backrest,
+    tracked from ``backrest_from`` on, reclines 20° on the seat (frames 100-140) about a
+    horizontal hinge. Pipeline convention: reference points' paths, rotations since first seen."""
+    t = np.arange(n)
+    up, hinge_axis = np.array([0.0, -1.0, 0.0]), np.array([1.0, 0.0, 0.0])
+    centre, hinge = np.array([0.0, 0.3, 2.0]), np.array([0.0, 0.1, 2.2])
+    Rs = se3.quat_to_matrix(se3.axis_angle_quat(up, np.radians(60) * np.clip((t - 10) / 40, 0, 1)))
+    ts = centre - Rs @ centre
+    Rh = se3.quat_to_matrix(se3.axis_angle_quat(hinge_axis, np.radians(20) * np.clip((t - 100) / 40, 0, 1)))
+    Rb = Rs @ Rh
+    tb = np.einsum("nij,nj->ni", Rs, hinge - Rh @ hinge) + ts
+
+    def track(R, tr, ref, first):
+        valid = t >= first
+        return PoseTrack(np.einsum("nij,j->ni", R, ref) + tr, se3.matrix_to_quat(R @ R[first].T), t / 30.0, valid)
+
+    world = PoseTrack(np.zeros((n, 3)), np.tile([0.0, 0, 0, 1], (n, 1)), t / 30.0)
+    return {"world": world, "seat": track(Rs, ts, centre + [0.1, 0.0, 0.0], 0),
+            "backrest": track(Rb, tb, hinge + [0.0, -0.3, 0.05], backrest_from)}
+
+
+def test_a_parent_the_data_cannot_tell_is_named():
+    """The backrest, tracked only after the seat had swivelled, reclines on the seat or on the
+    world alike (QA: learned on the world, with no word). Tracked from the start, the seat's
+    swivel carries it: no doubt."""
+    from kinograph.kinematics.structure import undetermined_parents
+
+    tracks = _chair()
+    graph = select_structure(tracks, FitConfig(sigma_pos=0.002, sigma_rot=0.01))
+    ((child, parent, other, first, last),) = undetermined_parents(graph, tracks)
+    assert child == "backrest" and {parent, other} == {"seat", "world"} and (first, last) == (80, 159)
+    tracks = _chair(backrest_from=0)
+    graph = select_structure(tracks, FitConfig(sigma_pos=0.002, sigma_rot=0.01))
+    assert {(j.parent, j.child) for j in graph.joints} == {("world", "seat"), ("seat", "backrest")}
+    assert undetermined_parents(graph, tracks) == []
+
+
+def test_structure_reports_its_warnings(tmp_path, cli):
+    """``kinograph structure`` prints the coverage and parent warnings and writes them into
+    graph.json (``coverage_warnings``) with ``input_units``, the unit of the track files."""
+    import json
+
+    files = []
+    for name, tr in _chair().items():
+        rows = [[float(v) for v in p] + [float(v) for v in q] if ok else [None] * 7
+                for p, q, ok in zip(tr.positions, tr.orientations, tr.valid)]
+        (tmp_path / f"{name}.json").write_text(json.dumps({"positions": [r[:3] for r in rows],
+                                                          "orientations": [r[3:] for r in rows]}))
+        files.append(str(tmp_path / f"{name}.json"))
+    code, out, err = cli(["structure", *files, "--out", str(tmp_path / "out")])
+    assert code == 0, err
+    text = " ".join(out.split())  # (the console wraps long lines)
+    assert "tracked (frames 80-159) only while" in text and "known in 80 of 160 frames" in text
+    g = json.loads((tmp_path / "out" / "graph.json").read_text())
+    assert g["input_units"] == "m" and any("the data cannot tell" in w for w in g["coverage_warnings"])
+    code, out, err = cli(["structure", *files, "--json"])
+    assert code == 0 and any("the data cannot tell" in w for w in json.loads(out)["coverage_warnings"])

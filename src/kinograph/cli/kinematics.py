@@ -256,12 +256,18 @@ def structure(
             name, i = f"{base}_{i}", i + 1
         names.append(name)
     graph = select_structure(dict(zip(names, tracks)), cfg, frame="input")
+    from kinograph.cli.learn import coverage_lines, parent_lines, replay_warnings
+
     replay = None
     timeline = timeline_info(files, sync)
+    by_name = dict(zip(names, tracks))
+    warnings = coverage_lines(graph, limits="its range" + (" and the URDF limits" if out is not None else ""),
+                              tracked="the part or its parent was unseen") + parent_lines(graph, by_name)
     if out is not None:
-        replay = _write_structure(out, force, graph, dict(zip(names, tracks)), files, timeline, units)
+        replay = _write_structure(out, force, graph, by_name, files, timeline, units, warnings)
     if as_json:
-        typer.echo(json.dumps({**graph.to_dict(with_q=False), "timeline": timeline, "units": units}, indent=2))
+        typer.echo(json.dumps({**graph.to_dict(with_q=False), "timeline": timeline, "input_units": units,
+                               "coverage_warnings": warnings + (replay_warnings(replay) if replay else [])}, indent=2))
         return
     console = make_console()
     if (line := clock_line(files, sync)) is not None:
@@ -280,10 +286,14 @@ def structure(
             *[f"{j.bic.get(k, float('nan')):.1f}" for k in ("rigid", "prismatic", "revolute")],
         )
     console.print(table)
+    for line in warnings:
+        console.print(line, markup=False)
     if out is not None:
         from kinograph.cli.learn import replay_line
 
         console.print(replay_line(replay, "the tracks"), markup=False)
+        for line in replay_warnings(replay):
+            console.print(line, markup=False)
         console.print(f"wrote {out}/graph.json, {out}/model.urdf")
 
 
@@ -331,9 +341,11 @@ def timeline_info(files: list[Path], sync) -> dict | None:
 
 
 def _write_structure(out: Path, force: bool, graph, tracks: dict, files: list[Path], timeline: dict | None = None,
-                     units: str = "m") -> dict:
+                     units: str = "m", warnings: list[str] | None = None) -> dict:
     """graph.json and model.urdf for ``kinograph structure --out`` (written atomically); returns
-    the URDF replay errors against the tracks (also in graph.json)."""
+    the URDF replay errors against the tracks (also in graph.json, with ``warnings`` and the
+    replay's own in coverage_warnings)."""
+    from kinograph.cli.learn import replay_warnings
     from kinograph.export import write_graph_json, write_urdf
     from kinograph.export.replay import replay_summary
     from kinograph.io.atomic import output_dir
@@ -341,8 +353,9 @@ def _write_structure(out: Path, force: bool, graph, tracks: dict, files: list[Pa
     with output_dir(out, force=force) as tmp:
         write_urdf(tmp / "model.urdf", graph, name="kinograph_structure")
         replay = replay_summary(tmp / "model.urdf", graph, tracks)
-        write_graph_json(tmp / "graph.json", graph, {"tracks": [str(f) for f in files], "units": units,
-                                                    "timeline": timeline, "urdf_replay_error": replay})
+        write_graph_json(tmp / "graph.json", graph, {"tracks": [str(f) for f in files], "input_units": units,
+                                                    "timeline": timeline, "urdf_replay_error": replay,
+                                                    "coverage_warnings": list(warnings or []) + replay_warnings(replay)})
     return replay
 
 

@@ -151,6 +151,16 @@ def _article(object: str) -> str:
     return ("an " if name[:1].lower() in "aeiou" else "a ") + name
 
 
+def parent_lines(graph, tracks: dict) -> list[str]:
+    """One line per joint whose parent the data cannot tell from another part
+    (:func:`kinograph.kinematics.structure.undetermined_parents`)."""
+    from kinograph.kinematics.structure import undetermined_parents
+
+    return [f"{c}: tracked (frames {a}-{b}) only while {p} and {o} did not move relative to each other: its joint "
+            f"could be on {o} as well as on {p} (the data cannot tell; the graph says {p})"
+            for c, p, o, a, b in undetermined_parents(graph, tracks)]
+
+
 POOR_REPLAY = 0.025  # metres: a part whose URDF replay is further off than this (median) is flagged
 
 
@@ -205,7 +215,9 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
     report = caption_report(result.fusion) if captioned else []
     if captioned and not report:
         report = ["no part named with a motion verb: vision alone decided every joint"]
-    coverage = coverage_lines(graph) + sliding_lines(result.perception) + dropout_lines(result.perception)
+    tracks = result.perception.tracks()
+    coverage = (coverage_lines(graph) + parent_lines(graph, tracks) + sliding_lines(result.perception)
+                + dropout_lines(result.perception))
     with output_dir(out, force=force) as tmp:
         extra = {
             "demo": str(demo_path),
@@ -222,7 +234,6 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
         }
         # URDF links named after the caption's nouns where it named a part ('seat', 'backrest'),
         # unless its verbs contradict the joint (fusion.caption_names)
-        tracks = result.perception.tracks()
         labels = caption_names(result.fusion, tracks) if captioned else {}
         extra["urdf_links"] = link_names(graph, labels)
         extra["link_name_notes"] = name_notes(result.fusion, labels) if captioned else []

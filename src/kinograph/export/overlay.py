@@ -29,22 +29,19 @@ def overlay_frame(perception) -> int:
     return int(np.argmax(seen))
 
 
-def axis_at(joint, tracks: dict, index: int) -> tuple[np.ndarray, np.ndarray]:
-    """(origin, axis) of ``joint`` at frame ``index``: its graph origin and axis, which hold at the
-    first frame its parent and child are both seen, moved by the parent's motion since then. The
-    graph's own when the parent is the static scene, unknown, or unseen at ``index``."""
+def axis_at(joint, tracks: dict, index: int, zero: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(origin, axis) of ``joint`` at frame ``index``: its graph origin and axis, which hold with
+    its parent at its zero pose (``zero``: :func:`kinograph.kinematics.structure.zero_poses` of
+    the graph), moved by the parent's motion from there. The graph's own when the parent is the
+    static scene, unknown, position-only or unseen at ``index``."""
     from kinograph.kinematics import se3
 
     o, a = np.asarray(joint.origin, float), np.asarray(joint.axis, float)
-    par, ch = tracks.get(joint.parent), tracks.get(joint.child)
-    if par is None or ch is None or par.orientations is None or not par.valid[index]:
+    par = tracks.get(joint.parent)
+    if par is None or zero is None or joint.parent not in zero or par.orientations is None or not par.valid[index]:
         return o, a
-    both = np.flatnonzero(par.valid & ch.valid)
-    if not len(both) or both[0] == index:
-        return o, a
-    f = both[0]
-    # M = P(index) P(f)^-1, applied to the origin (a point) and the axis (a direction)
-    ip, iq = se3.invert(par.positions[f], par.orientations[f])
+    # M = P(index) Z⁻¹, applied to the origin (a point) and the axis (a direction)
+    ip, iq = se3.invert(*zero[joint.parent])
     mp, mq = se3.compose(par.positions[index], par.orientations[index], ip, iq)
     return mp + se3.rotate(mq, o), se3.rotate(mq, a)
 
@@ -65,6 +62,7 @@ def overlay_image(demo, perception, graph: KinematicGraph, axis_length: float = 
     """RGB image (H, W, 3). Revolute axes are drawn as a line through the axis point with a ring,
     prismatic axes as an arrow from the joint origin in the direction of travel; each is labelled
     ``part (noun): type`` (``labels``: part -> the caption's noun), labels kept from overlapping."""
+    from kinograph.kinematics.structure import zero_poses
     from kinograph.vision.overlay import PALETTE, draw_frame
 
     index = overlay_frame(perception)
@@ -73,11 +71,13 @@ def overlay_image(demo, perception, graph: KinematicGraph, axis_length: float = 
     colour = {p.name: PALETTE[i % len(PALETTE)] for i, p in enumerate(perception.parts)}
     cam = demo.camera
     tracks = perception.tracks()
+    edges = [(j.parent, j.child) for j in graph.joints]
+    zero = zero_poses(edges, tracks) if all(p in tracks for e in edges for p in e) else None
     for j in graph.joints:
         if j.type == "rigid":
             continue
         c = colour.get(j.child, (255, 255, 255))
-        o, a = axis_at(j, tracks, index)
+        o, a = axis_at(j, tracks, index, zero)
         if j.type == "revolute":
             p0, p1 = _project(cam, o - axis_length * a), _project(cam, o + axis_length * a)
             if p0 and p1:

@@ -4,8 +4,9 @@ For K synchronized part tracks, every unordered pair (A, B) gets the relative tr
 and all three joint models; the edge cost is −log p ≈ BIC/2 of the selected model. The minimum
 spanning tree (networkx) over those costs is the kinematic graph, rooted at ``world`` or ``background`` when such a
 part exists (``world`` is the vision pipeline's and ground truth's name for the static scene),
-else at the first part. Axes and origins are reported in the frame of the input tracks,
-using the parent's pose at the first frame where both parts are seen.
+else at the first part. Axes and origins are reported in the frame of the input tracks at the
+zero configuration (:func:`zero_poses`): every joint at the value it had the first frame its part
+and parent were both seen.
 """
 
 from __future__ import annotations
@@ -59,15 +60,84 @@ def fit_pairs(tracks: dict[str, PoseTrack], config: FitConfig = FitConfig()) -> 
     return out
 
 
+def _pose_at(track: PoseTrack, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """(position, quaternion, frame) of ``track`` at the first frame ``valid`` holds (frame 0 if
+    none); a position-only track's orientation is the identity."""
+    idx = np.flatnonzero(valid & track.valid)
+    i = int(idx[0]) if len(idx) else 0
+    q = track.orientations[i] if track.orientations is not None else np.array([0.0, 0.0, 0.0, 1.0])
+    return np.asarray(track.positions[i], float), np.asarray(q, float), i
+
+
 def _to_frame(parent: PoseTrack, valid: np.ndarray, axis: np.ndarray, origin: np.ndarray):
     """Express a parent-local axis and origin in the tracks' frame at the first jointly valid frame."""
-    idx = np.flatnonzero(valid & parent.valid)
-    i = int(idx[0]) if len(idx) else 0
-    p0 = parent.positions[i]
-    if parent.orientations is None:
-        return axis.copy(), origin + p0
-    q0 = parent.orientations[i]
+    p0, q0, _ = _pose_at(parent, valid)
     return se3.rotate(q0, axis), p0 + se3.rotate(q0, origin)
+
+
+def zero_poses(edges: list[tuple[str, str]], tracks: dict[str, PoseTrack]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Pose (position, quaternion x,y,z,w; the tracks' frame) of every part's track frame at the
+    zero configuration — the URDF's: every joint at the value it had the first frame its part and
+    parent were both seen. ``edges``: (parent, child), parents before their children. A root sits
+    at its pose the first frame it is seen; a child c of p at Z_p · P_p(f)⁻¹ · P_c(f), f that
+    frame. Where the parent had moved by f (a handle first seen after its door opened), the child
+    is carried back with it: its joint's axis at the zero is the door's hinge-relative one, not
+    the one the opened door held."""
+    zero: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for parent, child in edges:
+        if parent not in zero:
+            p, q, _ = _pose_at(tracks[parent], tracks[parent].valid)
+            zero[parent] = (p, q)
+        pp, qp, f = _pose_at(tracks[parent], tracks[child].valid)
+        pc, qc, _ = _pose_at(tracks[child], tracks[parent].valid)
+        ip, iq = se3.invert(pp, qp)
+        rp, rq = se3.compose(ip, iq, pc, qc)  # the child in the parent's frame at f
+        zero[child] = se3.compose(*zero[parent], rp, rq)
+    return zero
+
+
+def at_zero(zero_parent: tuple[np.ndarray, np.ndarray], axis: np.ndarray, origin: np.ndarray):
+    """A parent-local axis and origin in the tracks' frame with the parent at its zero pose."""
+    p0, q0 = zero_parent
+    return se3.rotate(q0, axis), p0 + se3.rotate(q0, origin)
+
+
+def undetermined_parents(graph: KinematicGraph, tracks: dict[str, PoseTrack], min_frames: int = 5,
+                         max_move: float = 0.005, max_turn: float = np.radians(1.0)) -> list[tuple[str, str, str, int, int]]:
+    """Joints whose parent the data cannot tell from another part: in every frame the child was
+    tracked (with its parent), the parent and that other part did not move relative to each other
+    (in 95 % of those frames its pose moves the child's reference point by at most ``max_move`` m
+    from its median and turns by at most ``max_turn`` rad from the middle frame's), so the child's motion is the same relative to either. A backrest seen only after
+    the seat had swivelled reclines on the seat or on the world alike. (child, parent in the
+    graph, the other, first and last such frame) per joint and other part; the child's own
+    descendants are not candidates."""
+    below: dict[str, set[str]] = {p: set() for p in graph.parts}
+    for j in reversed(graph.joints):  # parents before children: reversed, children are done first
+        below[j.parent] |= {j.child} | below[j.child]
+    out = []
+    for j in graph.joints:
+        c, p = j.child, j.parent
+        seen = tracks[c].valid & tracks[p].valid
+        for a in graph.parts:
+            if a in (c, p) or a in below[c]:
+                continue
+            both = np.flatnonzero(seen & tracks[a].valid)
+            if len(both) < min_frames or both.size < 0.9 * np.count_nonzero(seen):
+                continue
+            # the parent's motion relative to the other, at the child: where a point of the
+            # parent's frame at the child's reference point goes in the other's frame
+            rel = tracks[p].relative_to(tracks[a])
+            at = np.asarray(tracks[c].relative_to(tracks[p]).positions, float)[both[len(both) // 2]]
+            pos = np.asarray(rel.positions, float)[both]
+            if rel.orientations is not None:
+                q = np.asarray(rel.orientations, float)[both]
+                pos = pos + se3.rotate(q, np.broadcast_to(at, pos.shape))
+                if np.percentile(se3.quat_angle(q, np.broadcast_to(q[len(q) // 2], q.shape)), 95) > max_turn:
+                    continue
+            if np.percentile(np.linalg.norm(pos - np.median(pos, axis=0), axis=1), 95) > max_move:
+                continue
+            out.append((c, p, a, int(both[0]), int(both[-1])))
+    return out
 
 
 def rooted_edges(T: nx.Graph, parts: list[str]) -> list[tuple[str, str]]:
@@ -103,7 +173,9 @@ def spanning_tree(
         G.add_edge(a, b, weight=float(cost))
     T = nx.minimum_spanning_tree(G, weight="weight")
     joints: list[Joint] = []
-    for parent, child in rooted_edges(T, parts):
+    order = rooted_edges(T, parts)
+    zero = zero_poses(order, tracks)
+    for parent, child in order:
         if (parent, child) in edges:
             res, _, evidence = edges[(parent, child)]
             key = (parent, child)
@@ -115,8 +187,7 @@ def spanning_tree(
         bic, ll = scores.get(key, ({}, {})) if scores else ({}, {})
         if not bic:
             bic, ll = {res.type: res.bic}, {res.type: res.log_likelihood}
-        valid = tracks[parent].valid & tracks[child].valid
-        axis, origin = _to_frame(tracks[parent], valid, res.axis, res.origin)
+        axis, origin = at_zero(zero[parent], res.axis, res.origin)
         params = {k: v for k, v in res.params.items() if not k.startswith("_")}
         params.update(
             axis_in_parent=res.axis,
