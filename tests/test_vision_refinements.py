@@ -337,3 +337,40 @@ def test_contour_members_are_the_features_far_behind_their_image_neighbours():
     assert flagged.tolist() == [False] * 12 + [True, True]
     oblique = 1.5 + (u - 200) / 105.0  # 1.5 m at the left edge, 2.5 m at the right
     assert not contour_members(traj(oblique), np.arange(n), 0.5).any()
+
+
+def test_still_frames_around_the_motion_do_not_make_the_part_short_lived():
+    """QA: a microwave door found in its 128-frame video was "short-lived" once 150 still frames
+    were added before and after it (a real recording rests before and after the motion): its
+    features, tracked while it swung (60 frames), fell under a fifth of 428 frames. A part is
+    judged against the frames in which something moves (active_frames)."""
+    from kinograph.vision.config import VisionConfig
+    from kinograph.vision.pipeline import active_frames, analyse
+    from kinograph.vision.tracking import Trajectories
+
+    rng = np.random.default_rng(2)
+    still, moving = 150, 61
+    T = 2 * still + moving
+    hinge = np.array([-0.4, 0.0, 2.0])
+    ease = 0.5 * (1.0 - np.cos(np.pi * np.linspace(0.0, 1.0, moving)))  # at rest when first and last seen
+    ang = np.r_[np.zeros(still), ease, np.ones(still)]
+    door = hinge + rng.uniform([0.05, -0.4, -0.01], [0.6, 0.4, 0.01], (40, 3))
+    world = rng.uniform([-1.0, -0.8, 2.6], [1.0, 0.8, 3.0], (30, 3))
+    frames, tracks, clean = [], [], []
+    for f in range(T):
+        if still <= f < still + moving:  # the door's features are tracked while it swings only
+            for i, p in enumerate(door):
+                frames.append(f), tracks.append(i), clean.append(hinge + rot_y(ang[f]) @ (p - hinge))
+        for i, p in enumerate(world):
+            frames.append(f), tracks.append(40 + i), clean.append(p)
+    order = np.lexsort((np.array(tracks), np.array(frames)))
+    C = np.array(clean)[order]
+    uv = (500.0 * C[:, :2] / C[:, 2:] + [320.0, 240.0]).astype(np.float32)  # a pinhole camera; KLT is precise
+    X = (C + rng.normal(0, 0.001, C.shape)).astype(np.float32)  # the depth is not
+    traj = Trajectories(np.array(frames, np.int32)[order], np.array(tracks, np.int32)[order], X, uv, T, 70)
+    # (the swing starts towards the camera: its first frames barely move in the image)
+    assert 0.6 * moving <= active_frames(traj) <= moving + 1
+    parts, _, _, rejected, _, _ = analyse(traj, VisionConfig(), np.arange(T) / 30.0)
+    assert len(parts) == 1 and parts[0].rotation > 0.9, rejected
+    old = min(int(0.2 * T), T)  # what a fifth of the video would have demanded
+    assert parts[0].frames_seen < old

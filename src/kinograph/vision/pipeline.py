@@ -255,10 +255,29 @@ def joint_ratio(part: "Part", parts: list["Part"], min_common: int = 20, include
     return best
 
 
+def active_frames(traj: Trajectories, min_px: float = 0.5, min_features: int = 3) -> int:
+    """Frames from the first to the last in which something moves in the image: at least
+    ``min_features`` tracked features shift by ``min_px`` or more from the previous frame. A
+    recording that rests still for seconds before and after the motion (a real one, usually) is
+    judged by its motion's length, not its own: the part seen while it moved is not
+    "short-lived" in a video padded with still frames. The whole video when nothing moves."""
+    order = np.lexsort((traj.frame, traj.track))
+    tr, fr = traj.track[order], traj.frame[order]
+    uv = traj.uv[order].astype(float)
+    step = (tr[1:] == tr[:-1]) & (fr[1:] == fr[:-1] + 1)
+    moved = step & (np.linalg.norm(uv[1:] - uv[:-1], axis=1) >= min_px)
+    count = np.bincount(fr[1:][moved], minlength=traj.n_frames)
+    busy = np.flatnonzero(count >= min_features)
+    if not len(busy):
+        return traj.n_frames
+    return int(busy[-1] - busy[0] + 2)  # (+1: the frame before the first step)
+
+
 def candidate_part(cluster: int, m: ClusterMotion, base: ClusterMotion, cfg: VisionConfig, n_frames: int,
                    timestamps: np.ndarray | None = None, name: str = "part") -> "tuple[Part | None, Rejected | None]":
     """A cluster's motion relative to the background as a :class:`Part`, or why it is not one:
-    few trajectories, short-lived, static or non-rigid (see :class:`VisionConfig`)."""
+    few trajectories, short-lived (``n_frames``: the frames it is judged against, see
+    :func:`active_frames`), static or non-rigid (see :class:`VisionConfig`)."""
     rel = relative_motion(m, base)
     d, a = _extent(rel)
     n_seen = int(rel.valid.sum())
@@ -315,7 +334,7 @@ def split_free_body(traj: Trajectories, labels: np.ndarray, part: "Part", base: 
         member = np.zeros(traj.n_tracks, dtype=bool)
         member[piece] = True
         m, kept = estimate_motion_trimmed(traj, member, cfg, rng)
-        cand, _ = candidate_part(part.cluster, m, base, cfg, traj.n_frames, timestamps, part.name)
+        cand, _ = candidate_part(part.cluster, m, base, cfg, active_frames(traj), timestamps, part.name)
         if cand is None:
             continue
         r = joint_ratio(cand, others)
@@ -453,7 +472,7 @@ def split_articulated(traj: Trajectories, labels: np.ndarray, part: "Part", base
         member = np.zeros(traj.n_tracks, dtype=bool)
         member[ids] = True
         mo, kept = estimate_motion_trimmed(traj, member, cfg, rng)
-        c, _ = candidate_part(part.cluster, mo, base, c_cfg, traj.n_frames, timestamps, nm)
+        c, _ = candidate_part(part.cluster, mo, base, c_cfg, active_frames(traj), timestamps, nm)
         if c is None:
             return None
         out.append((c, member & kept))
@@ -769,10 +788,11 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
     base = motions[bg]
     rejected: list[Rejected] = []
     cands: list[Part] = []
+    n_active = active_frames(traj)
     for c, m in motions.items():
         if c == bg:
             continue
-        cand, reason = candidate_part(c, m, base, cfg, T, timestamps)
+        cand, reason = candidate_part(c, m, base, cfg, n_active, timestamps)
         if cand is None:
             rejected.append(reason)
         else:
