@@ -153,3 +153,28 @@ def test_the_background_of_a_moving_camera_is_posed_from_enough_trajectories():
     # from max_pose_tracks (150) trajectories the chained poses drift (here 0.2°) and lose frames
     rot150, _, posed150 = peak_rotation(VisionConfig(max_background_tracks=150))
     assert abs(rot150 - peak) > abs(rot - peak) and posed150 < posed
+
+
+def test_a_moving_camera_is_reported():
+    """QA: a 0.9° shake made a microwave door prismatic, and nothing said the camera had moved.
+    The static scene's motion is the camera's: 1° of pan (a point 2 m ahead shifts 3.5 cm) is
+    reported, 0.3° of pose noise is not."""
+    from types import SimpleNamespace
+
+    from kinograph.cli.learn import camera_lines
+    from kinograph.kinematics import se3
+    from kinograph.types import PoseTrack
+    from kinograph.vision.pipeline import camera_motion, camera_moved
+
+    n = 60
+    centre = np.array([0.2, -0.1, 2.5])  # the background's reference point
+    for deg, moved in ((1.0, True), (0.3, False)):
+        ang = np.radians(deg) * np.sin(np.linspace(0.0, np.pi, n))
+        q = se3.axis_angle_quat(np.array([0.0, 1.0, 0.0]), ang)
+        pos = se3.rotate(q, np.broadcast_to(centre, (n, 3)))  # a pan about the camera's centre
+        p = SimpleNamespace(background=PoseTrack(pos, q, None, np.ones(n, bool)))
+        rot, shift = camera_motion(p)
+        assert rot == pytest.approx(np.radians(deg), rel=1e-3)
+        assert shift == pytest.approx(2.0 * np.radians(deg), rel=1e-2)
+        assert camera_moved(p) is moved
+        assert bool(camera_lines(p)) is moved

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 from typing import Optional
@@ -134,6 +135,19 @@ def dropout_lines(perception) -> list[str]:
             f"sensor?): no feature was lifted to 3-D there"]
 
 
+def camera_lines(perception) -> list[str]:
+    """One line when the camera moved (vision.pipeline.camera_moved): parts are measured relative
+    to the static scene, but kinograph is not robust to a moving camera (docs/vision.md)."""
+    from kinograph.vision.pipeline import camera_motion, camera_moved
+
+    if not camera_moved(perception):
+        return []
+    rot, shift = camera_motion(perception)
+    return [f"the camera moved (the static scene turned up to {math.degrees(rot):.1f}° and a point 2 m ahead shifted "
+            f"up to {100 * shift:.1f} cm): parts are measured relative to the static scene, but a moving camera "
+            f"makes spurious parts and wrong joints likelier — mount the camera if you can"]
+
+
 def sliding_lines(perception) -> list[str]:
     """One line per part whose features are mostly on straight image edges and moved along them
     (vision.pipeline.sliding_parts): its motion, and the joint fitted to it, are unreliable."""
@@ -217,7 +231,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
         report = ["no part named with a motion verb: vision alone decided every joint"]
     tracks = result.perception.tracks()
     coverage = (coverage_lines(graph) + parent_lines(graph, tracks) + sliding_lines(result.perception)
-                + dropout_lines(result.perception))
+                + dropout_lines(result.perception) + camera_lines(result.perception))
     with output_dir(out, force=force) as tmp:
         extra = {
             "demo": str(demo_path),

@@ -104,6 +104,10 @@ def perceive(
     con.print(t)
     for r in p.rejected:
         con.print(f"  not a part: cluster {r.cluster} ({r.n_trajectories} trajectories): {r.reason}")
+    from kinograph.cli.learn import camera_lines, dropout_lines, sliding_lines
+
+    for line in sliding_lines(p) + dropout_lines(p) + camera_lines(p):
+        con.print(line, markup=False)
     tm = p.timings
     total = sum(tm.values())
     con.print("time: " + ", ".join(f"{k} {v:.2f}s" for k, v in tm.items()) + f" — {p.n_frames / max(total, 1e-9):.0f} fps")

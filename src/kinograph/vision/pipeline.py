@@ -1189,8 +1189,33 @@ def _finite(x: Any) -> Any:
     return x
 
 
+def camera_motion(p: Perception, ahead: float = 2.0) -> tuple[float, float]:
+    """How far the camera moved, from the static scene's motion: its peak rotation (rad) and the
+    peak shift (m) of a static point ``ahead`` metres in front of the first camera."""
+    bg = p.background
+    v = np.flatnonzero(bg.valid)
+    if len(v) < 2 or bg.orientations is None:
+        return 0.0, 0.0
+    from kinograph.kinematics import se3
+
+    q = np.asarray(bg.orientations, float)[v]
+    ang = np.asarray(se3.quat_angle(q, np.broadcast_to(q[0], q.shape)), float)
+    point = np.array([0.0, 0.0, ahead])
+    c = np.asarray(bg.positions, float)[v[0]]  # the reference point where the first pose holds it
+    moved = se3.rotate(q, np.broadcast_to(point - c, (len(v), 3))) + np.asarray(bg.positions, float)[v] - point
+    return float(ang.max()), float(np.linalg.norm(moved, axis=1).max())
+
+
+def camera_moved(p: Perception, config: VisionConfig = VisionConfig()) -> bool:
+    """Whether the static scene's motion is a moving camera rather than pose noise (the
+    thresholds of :func:`kinograph.vision.clustering.camera_moves`)."""
+    rot, shift = camera_motion(p)
+    return rot >= config.camera_rotation or shift >= config.camera_translation
+
+
 def perception_to_dict(p: Perception, with_tracks: bool = True) -> dict[str, Any]:
     """The ``kinograph perceive --json`` document (see docs/vision.md); strictly valid JSON."""
+    cam = camera_motion(p)
     d: dict[str, Any] = {
         "frame": "camera0",
         "n_frames": p.n_frames,
@@ -1205,6 +1230,7 @@ def perception_to_dict(p: Perception, with_tracks: bool = True) -> dict[str, Any
         "up": None if p.up is None else [float(x) for x in p.up],
         "depth_dropouts": [int(f) for f in p.stats.get("depth_dropouts", [])],  # frames without depth
         "sliding_parts": [name for name, *_ in sliding_parts(p)],  # features slid along image edges?
+        "camera_motion": {"rotation_deg": float(np.degrees(cam[0])), "shift_m_at_2m": cam[1], "moved": camera_moved(p)},
         "timings_s": {k: round(float(v), 4) for k, v in p.timings.items()},
     }
     for part in p.parts:
