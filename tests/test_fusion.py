@@ -410,3 +410,36 @@ def test_the_report_says_when_the_noun_decided_the_type():
     line = caption_report(fuse(tr, "The backrest slides back."))[0]
     assert "(slide → revolute by the noun; 'slide' alone is ambiguous)" in line, line
     assert "by the noun" not in caption_report(fuse(tr, "The door rotates."))[0]
+
+
+def _one_drawer(late: bool, n: int = 320, seed: int = 4):
+    """The one drawer vision found of two: pulled out 25 cm and pushed back in frames 180-280
+    (``late``) or 30-130, with 1 mm noise and an orientation that drifts 6° over the video (a
+    drawer's pose slips, it does not turn)."""
+    from kinograph.kinematics import se3
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(n)
+    a = 180 if late else 30
+    s = np.clip((t - a) / 100.0, 0.0, 1.0)
+    x = 0.25 * np.sin(np.pi * s)
+    pos = np.c_[np.zeros(n), np.zeros(n), 1.5 - x] + rng.normal(0, 0.001, (n, 3))
+    drift = np.radians(6.0) * np.clip((t - 40) / 40.0, 0, 1) * (t < 100) + np.radians(6.0) * (t > 290)
+    q = se3.axis_angle_quat(np.array([0.0, 1.0, 0.0]), drift)
+    return PoseTrack(pos, q, t / 30.0, np.ones(n, bool), "part1")
+
+
+def test_the_one_drawer_found_is_named_by_when_it_moved():
+    """QA: vision found the bottom drawer of two (it moves second), and the caption's "top drawer",
+    named first, went to it. With groups left over, the narration's order against the video's:
+    the part that moved in the second half is the one named after the group left out. (Its motion
+    is timed by its travel, the stronger signal, not by its 6° of orientation drift.)"""
+    from kinograph.fusion import motion_midpoint
+
+    caption = "He pulls the top drawer and pushes it in. Then he pulls the bottom drawer and pushes it in."
+    for late, name in ((True, "bottom drawer"), (False, "top drawer")):
+        drawer = _one_drawer(late)
+        mid = motion_midpoint(drawer)
+        assert (180 if late else 30) < mid < (230 if late else 80)
+        res = fuse({"world": _static("world", 320), "part1": drawer}, caption)
+        assert dict(res.assignment) == {name: "part1"}

@@ -324,7 +324,8 @@ def motion_midpoint(rel: PoseTrack, window: int = 9) -> float | None:
     ``window`` frames, and each counts only where its range (95th minus 5th percentile) is well
     above pose noise: 2 cm / 5°, and three times the frame-to-frame noise of the raw signal (a
     swivel about a part's own centre moves its position by noise alone; a 4° orientation jitter
-    is no rotation). None when neither counts, or the track is seen in under 3 frames."""
+    is no rotation); when both count, the one further above its floor times the motion. None
+    when neither counts, or the track is seen in under 3 frames."""
     from scipy.ndimage import median_filter
 
     from kinograph.kinematics import se3
@@ -337,15 +338,16 @@ def motion_midpoint(rel: PoseTrack, window: int = 9) -> float | None:
     if rel.orientations is not None:
         q = rel.orientations[idx]
         signals.append((se3.quat_angle(q, np.broadcast_to(q[0], q.shape)), math.radians(5.0)))
-    s = np.zeros(len(idx))
+    s, best = None, 1.0
     for raw, least in signals:
         noise = 1.4826 * float(np.median(np.abs(np.diff(raw)))) / math.sqrt(2.0)
         x = median_filter(raw, size=w, mode="nearest")
         x = x - np.percentile(x, 5)
         top = float(np.percentile(x, 95))
-        if top >= max(least, 3.0 * noise):
-            s = np.maximum(s, x / top)
-    if not s.any():
+        strength = top / max(least, 3.0 * noise)
+        if strength >= best:  # the stronger signal: a drawer's 6° of orientation drift does not time its pull
+            s, best = x / top, strength
+    if s is None or not s.any():
         return None
     return float(idx[int(np.argmax(s >= 0.5))])
 
@@ -516,6 +518,32 @@ def _narration_agreement(ass: dict[str, NounGroup], child: dict[tuple[str, str],
     return score
 
 
+def _unplaced_agreement(ass: dict[str, NounGroup], child: dict[tuple[str, str], str], order: dict[str, int],
+                        left: list[NounGroup], tracks: dict[str, PoseTrack], cache: dict, margin: float = 0.1) -> int:
+    """With more named parts than vision found: the caption's order against the video's for the
+    groups left out. A part named after a group left out (whose part vision missed) should have
+    moved late in the video, one named before it early: +1 / −1 per such pair, for a part whose
+    motion's midpoint lies over ``margin`` from the middle of the video; 0 otherwise. "He pulls
+    the top drawer and pushes it in. Then he pulls the bottom drawer" with one drawer found,
+    moving in the second half: the bottom drawer."""
+    score = 0
+    for (a, b), c in child.items():
+        g = ass.get(c) if c == b else None
+        if g is None:
+            continue
+        if (a, b) not in cache:
+            cache[(a, b)] = motion_midpoint(tracks[b].relative_to(tracks[a]))
+        t = cache[(a, b)]
+        n = len(tracks[b])
+        if t is None or n < 2 or abs(t / (n - 1) - 0.5) <= margin:
+            continue
+        late = t / (n - 1) > 0.5
+        for h in left:
+            if order[h.key] != order[g.key]:
+                score += 1 if (order[h.key] < order[g.key]) == late else -1
+    return score
+
+
 def _assignments(groups: list[NounGroup], targets: list[str]):
     """Yield dicts part -> group, every maximal injective matching."""
     if not groups or not targets:
@@ -571,6 +599,8 @@ def fuse(
     up = _unit_up(config.fit.up)
     heights = _heights(targets, tracks, up)
     axes: dict = {}  # (pair, type) -> which way the pair's joint axis lies
+    order = {g.key: min(i for i, m in enumerate(mentions) if m in g.mentions) for g in groups}  # narration order
+    midpoints: dict[tuple[str, str], float | None] = {}
     for ass in _assignments(groups, targets):
         tried += 1
         sc, total, child = _tree_with_child_groups(parts, sels, ass, config, cache)
@@ -584,8 +614,11 @@ def fuse(
         # would follow vision's type and never correct it) — unless the words' geometry tells
         # which group is which part ("the seat spins, and the backrest is reclined" with only the
         # swivelling seat found: the reclined backrest is the patient, but a recline is about a
-        # horizontal axis); then lowest BIC
-        rank = (sum(g.informative for g in ass.values()), geometry, sum(g.patient for g in ass.values()))
+        # horizontal axis); then, with groups left out, the narration's order against the video's
+        # (the drawer moved second is the one named second); then lowest BIC
+        left = [g for g in groups if g.informative and g not in ass.values()] if len(groups) > len(targets) else []
+        when = _unplaced_agreement(ass, child, order, left, tracks, midpoints) if left else 0
+        rank = (sum(g.informative for g in ass.values()), geometry, sum(g.patient for g in ass.values()), when)
         results.append((rank, total, ass, child))
     top = max(r[0] for r in results)
     pool = [r for r in results if r[0] == top]
@@ -594,8 +627,6 @@ def fuse(
     if len(near) > 1:
         # the evidence cannot tell these apart (every type agrees, e.g. two revolute parts):
         # the narration's order decides — the part named first is the one that moved first
-        order = {g.key: min(i for i, m in enumerate(mentions) if m in g.mentions) for g in groups}
-        midpoints: dict[tuple[str, str], float | None] = {}
         ranked = []
         for rank, total, ass, child in near:
             ranked.append((-_narration_agreement(ass, child, order, tracks, midpoints), total, ass))

@@ -67,6 +67,10 @@ class VisionConfig:
       max_joint_ratio:  a part whose best 1-DOF joint (to the static scene or another part) leaves
                         a position error above this many times its own frame-to-frame pose
                         noise moves freely (an arm segment) and is rejected (0 = off).
+      joint_noise_floor: (m) that pose noise is taken as at least this, so a joint may always
+                        miss a part by max_joint_ratio × this (4.8 mm): a smooth track of few
+                        features (a microwave door's 10) is not a free body for missing its
+                        hinge by 4.6 mm; the arm segments of the same videos miss theirs by 15-21 mm.
       split_free_bodies: before rejecting such a part, try to split off the hand mixed into it
                         (pipeline.split_free_body) and keep the jointed piece.
       split_articulated: split off a sub-body whose trajectories all step at one time under the
@@ -162,6 +166,7 @@ class VisionConfig:
     min_part_trajectories: int = 7
     min_seen_fraction: float = 0.2
     max_joint_ratio: float = 6.0
+    joint_noise_floor: float = 0.0008
     split_free_bodies: bool = True
     split_articulated: bool = True
     reject_rigid: bool = True

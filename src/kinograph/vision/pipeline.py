@@ -229,11 +229,12 @@ def _jointed_to(part: "Part", other: "Part", cfg: VisionConfig) -> bool:
     return joint_ratio(part, [other], include_world=False) <= cfg.max_joint_ratio
 
 
-def joint_ratio(part: "Part", parts: list["Part"], min_common: int = 20, include_world: bool = True) -> float:
+def joint_ratio(part: "Part", parts: list["Part"], min_common: int = 20, include_world: bool = True,
+                noise_floor: float = 0.0) -> float:
     """How well the best 1-DOF joint explains a part: min over the static scene and the other
     parts (sharing ≥ ``min_common`` frames and at least half of the part's own) of the best
-    model's position error divided by the relative track's :func:`pose_jitter`. ≈ 1–3 for a
-    jointed part, ≫ 1 for a free body."""
+    model's position error divided by the relative track's :func:`pose_jitter` (at least
+    ``noise_floor`` m). ≈ 1–3 for a jointed part, ≫ 1 for a free body."""
     from kinograph.kinematics.models import FitConfig, fit_all
 
     best = float("inf")
@@ -249,7 +250,7 @@ def joint_ratio(part: "Part", parts: list["Part"], min_common: int = 20, include
             fit = fit_all(tr, FitConfig()).best
         except Exception:  # noqa: BLE001 - a degenerate track cannot vouch for a joint
             continue
-        best = min(best, float(fit.pos_error) / max(j, 1e-4))
+        best = min(best, float(fit.pos_error) / max(j, noise_floor, 1e-4))
     if not np.isfinite(best):
         return 0.0 if include_world else float("inf")  # nothing to judge by: no evidence against
     return best
@@ -855,7 +856,7 @@ def _free_bodies(parts: list[Part], r: _Rules) -> list[Part]:
     explains is kept."""
     keep = []
     for p in parts:
-        ratio = joint_ratio(p, parts)
+        ratio = joint_ratio(p, parts, noise_floor=r.cfg.joint_noise_floor)
         if ratio <= r.cfg.max_joint_ratio:
             keep.append(p)
             continue
