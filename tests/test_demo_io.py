@@ -567,3 +567,24 @@ def test_twelve_bit_colour_in_sixteen_bit_pngs(tmp_path):
     f0, f1 = demo.read_frame(0), demo.read_frame(1)
     assert np.abs(f0.rgb.astype(int) - frames[0][0]).max() <= 1
     assert np.abs(f1.rgb[1:].astype(int) - frames[1][0][1:]).max() <= 1
+
+
+def test_frames_named_by_time_stamps_get_the_conversion_hint(tmp_path):
+    """QA: a TUM RGB-D sequence (rgb/1305031102.175304.png, ...) was refused without a word on how
+    to convert it; the line now says, and points to the recipe."""
+    import shutil
+
+    _write(tmp_path)
+    for i, f in enumerate(sorted((tmp_path / "rgb").iterdir())):
+        shutil.move(f, tmp_path / "rgb" / f"1305031102.{175304 + 33 * i}.png")
+    with pytest.raises(InputError) as e:
+        Demo.open(tmp_path)
+    assert "files named by their time stamps (a TUM RGB-D sequence?)" in str(e.value)
+    assert "\n" not in str(e.value)
+    shutil.rmtree(tmp_path / "rgb")
+    _write(tmp_path)
+    for f in sorted((tmp_path / "rgb").iterdir()):
+        f.rename(tmp_path / "rgb" / f"frame_{f.name}")
+    with pytest.raises(InputError) as e:
+        Demo.open(tmp_path)
+    assert "time stamps" not in str(e.value)  # other names: no hint

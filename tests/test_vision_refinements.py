@@ -374,3 +374,36 @@ def test_still_frames_around_the_motion_do_not_make_the_part_short_lived():
     assert len(parts) == 1 and parts[0].rotation > 0.9, rejected
     old = min(int(0.2 * T), T)  # what a fifth of the video would have demanded
     assert parts[0].frames_seen < old
+
+
+def test_a_smooth_few_feature_door_is_not_a_free_body():
+    """QA: the built-in microwave rendered at 848x480 found nothing: its door, posed from 10
+    features, missed its best hinge by 4.6 mm (its pose wanders as features come and go) while its
+    frame-to-frame noise was 0.7 mm — 6.6 times, over the free-body limit of 6. The noise is taken
+    as at least ``joint_noise_floor`` (0.8 mm); an arm segment, 15-21 mm off any joint, stays out."""
+    from kinograph.vision.config import VisionConfig
+    from kinograph.vision.pipeline import Part, joint_ratio
+
+    rng = np.random.default_rng(11)
+    n = 80
+    s = np.arange(n) / (n - 1)
+    hinge = np.array([-0.3, 0.0, 1.6])
+    th = 1.2 * 0.5 * (1 - np.cos(np.pi * s))
+    R = np.stack([rot_y(a) for a in th])
+    ref = hinge + [0.35, 0.05, 0.0]
+    wander = 0.004 * np.c_[np.sin(2 * np.pi * s * 2), np.cos(2 * np.pi * s * 3), np.sin(2 * np.pi * s * 1.5)]
+
+    def part(name, pos, q):
+        tr = PoseTrack(pos, q, np.arange(n) / 30.0, np.ones(n, bool), name)
+        return Part(name, 0, tr, 10, n, 0.002, float(np.ptp(pos, axis=0).max()), 1.0, pos[:1])
+
+    q = se3.matrix_to_quat(R)
+    door = part("door", np.einsum("nij,j->ni", R, ref - hinge) + hinge + wander + rng.normal(0, 0.0002, (n, 3)), q)
+    cfg = VisionConfig()
+    assert joint_ratio(door, []) > cfg.max_joint_ratio  # by its own (tiny) noise alone: a "free body"
+    assert joint_ratio(door, [], noise_floor=cfg.joint_noise_floor) <= cfg.max_joint_ratio
+    # an arm: a figure of eight while it twists
+    arm_pos = np.c_[0.3 * np.sin(2 * np.pi * s), 0.2 * np.sin(4 * np.pi * s), 1.2 + 0.2 * s] + rng.normal(0, 0.0005, (n, 3))
+    arm_q = se3.rotvec_to_quat(np.c_[0.5 * np.sin(3 * s), 0.4 * s, 0.3 * s * s])
+    arm = part("arm", arm_pos, arm_q)
+    assert joint_ratio(arm, [], noise_floor=cfg.joint_noise_floor) > cfg.max_joint_ratio

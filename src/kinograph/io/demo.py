@@ -495,6 +495,17 @@ def _numbered_files(d: Path, pattern: re.Pattern, what: str) -> dict[str, str]:
     return dict(sorted(seen.items()))
 
 
+_TIMESTAMP_RE = re.compile(r"^\d+(\.\d+)?\.[A-Za-z]+$")
+
+
+def _timestamp_hint(names: list[str]) -> str:
+    """For files named by their timestamps (TUM RGB-D's 1305031102.175304.png): how to convert."""
+    if names and all(_TIMESTAMP_RE.match(n) for n in names[:20]):
+        return (": files named by their time stamps (a TUM RGB-D sequence?) — link colour and depth pairs as "
+                "rgb/000000.png, depth/000000.png, ... in time order (docs/demo-format.md, 'From other layouts')")
+    return ""
+
+
 def _plural(n: int, word: str) -> str:
     return f"{n} {word}" + ("" if n == 1 else "s")
 
@@ -537,7 +548,7 @@ def _check_frame_dir(d: Path, pattern: re.Pattern, what: str, kind: str, rgb_fil
             raise InputError(f"{d}: {what} must be {kind} (found {found}{why})")
         if other:
             raise InputError(f"{d}: no frames named NNNNNN.png (found {_plural(len(other), 'other file')}, "
-                             f"e.g. {other[0]}; {expect})")
+                             f"e.g. {other[0]}; {expect}){_timestamp_hint(other)}")
         raise InputError(f"{d}: no frames ({expect})")
     stems = [f[:6] for f in rgb_files]
     counts = f"{len(rgb_files)} rgb frames but {len(files)} {what} frames"
@@ -616,7 +627,7 @@ class Demo:
                 raise InputError(f"{rgb_dir}: colour frames must be PNG or JPEG (found {found})")
             if other:
                 raise InputError(f"{rgb_dir}: no frames named NNNNNN.png or .jpg (found "
-                                 f"{_plural(len(other), 'other file')}, e.g. {other[0]}; {expect})")
+                                 f"{_plural(len(other), 'other file')}, e.g. {other[0]}; {expect}){_timestamp_hint(other)}")
             raise InputError(f"{rgb_dir}: no frames ({expect})")
         expect = [f"{i:06d}" for i in range(len(rgb_files))]
         if [f[:6] for f in rgb_files] != expect:
