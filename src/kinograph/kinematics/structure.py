@@ -106,11 +106,12 @@ def undetermined_parents(graph: KinematicGraph, tracks: dict[str, PoseTrack], mi
                          max_move: float = 0.005, max_turn: float = np.radians(1.0)) -> list[tuple[str, str, str, int, int]]:
     """Joints whose parent the data cannot tell from another part: in every frame the child was
     tracked (with its parent), the parent and that other part did not move relative to each other
-    (in 95 % of those frames its pose moves the child's reference point by at most ``max_move`` m
-    from its median and turns by at most ``max_turn`` rad from the middle frame's), so the child's motion is the same relative to either. A backrest seen only after
-    the seat had swivelled reclines on the seat or on the world alike. (child, parent in the
-    graph, the other, first and last such frame) per joint and other part; the child's own
-    descendants are not candidates."""
+    (in 95 % of those frames the parent's pose relative to the other moves the child's reference
+    point by at most ``max_move`` m from its median and turns by at most ``max_turn`` rad from
+    the middle frame's), so the child's motion is the same relative to either. A backrest seen
+    only after the seat had swivelled reclines on the seat or on the world alike. (child, parent
+    in the graph, the other, first and last such frame) per joint and other part; the child's
+    own descendants are not candidates, and the other must be seen in 90 % of those frames."""
     below: dict[str, set[str]] = {p: set() for p in graph.parts}
     for j in reversed(graph.joints):  # parents before children: reversed, children are done first
         below[j.parent] |= {j.child} | below[j.child]

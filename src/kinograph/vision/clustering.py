@@ -212,13 +212,19 @@ def camera_moves(dom, config: VisionConfig) -> bool:
     v = np.flatnonzero(dom.valid)
     if len(v) < 2:
         return False
-    R, t = dom.R[v], dom.t[v]
+    ang, moved = camera_peaks(dom.R[v], dom.t[v])
+    return bool(ang >= config.camera_rotation or moved >= config.camera_translation)
+
+
+def camera_peaks(R: np.ndarray, t: np.ndarray, ahead: float = 2.0) -> tuple[float, float]:
+    """Peak rotation (rad) of the static scene's poses x -> R_n x + t_n (n, 3, 3), (n, 3) from the
+    first, and the peak shift (m) of a static point ``ahead`` metres in front of the first camera."""
     rel = np.einsum("nij,kj->nik", R, R[0])  # R_n R_0^T
     ang = np.arccos(np.clip((np.einsum("nii->n", rel) - 1.0) / 2.0, -1.0, 1.0))
-    p = np.array([0.0, 0.0, 2.0])
+    p = np.array([0.0, 0.0, ahead])
     ref = R[0].T @ (p - t[0])  # the point in the background's frame
     moved = np.linalg.norm(R @ ref + t - p, axis=1)
-    return bool(ang.max() >= config.camera_rotation or moved.max() >= config.camera_translation)
+    return float(ang.max()), float(moved.max())
 
 
 def background_config(dom, config: VisionConfig) -> VisionConfig | None:

@@ -1193,18 +1193,17 @@ def _finite(x: Any) -> Any:
 def camera_motion(p: Perception, ahead: float = 2.0) -> tuple[float, float]:
     """How far the camera moved, from the static scene's motion: its peak rotation (rad) and the
     peak shift (m) of a static point ``ahead`` metres in front of the first camera."""
+    from kinograph.kinematics import se3
+    from kinograph.vision.clustering import camera_peaks
+
     bg = p.background
     v = np.flatnonzero(bg.valid)
     if len(v) < 2 or bg.orientations is None:
         return 0.0, 0.0
-    from kinograph.kinematics import se3
-
-    q = np.asarray(bg.orientations, float)[v]
-    ang = np.asarray(se3.quat_angle(q, np.broadcast_to(q[0], q.shape)), float)
-    point = np.array([0.0, 0.0, ahead])
-    c = np.asarray(bg.positions, float)[v[0]]  # the reference point where the first pose holds it
-    moved = se3.rotate(q, np.broadcast_to(point - c, (len(v), 3))) + np.asarray(bg.positions, float)[v] - point
-    return float(ang.max()), float(np.linalg.norm(moved, axis=1).max())
+    # the track holds the reference point c: poses x -> R x + (position - R c), c where the first holds it
+    R = se3.quat_to_matrix(np.asarray(bg.orientations, float)[v])
+    pos = np.asarray(bg.positions, float)[v]
+    return camera_peaks(R, pos - R @ pos[0], ahead)
 
 
 def camera_moved(p: Perception, config: VisionConfig = VisionConfig()) -> bool:
