@@ -96,7 +96,7 @@ def test_graph_json_shape():
         assert len(j["q"]) == 120
 
 
-def _chair(n=160, backrest_from=80):
+def _chair(n=160, backrest_from=80, noise=0.0, seed=0):
     """An office chair: the seat swivels 60° (frames 10-50) about a vertical axis; the backrest,
     tracked from ``backrest_from`` on, reclines 20° on the seat (frames 100-140) about a
     horizontal hinge. Pipeline convention: reference points' paths, rotations since first seen."""
@@ -109,9 +109,13 @@ def _chair(n=160, backrest_from=80):
     Rb = Rs @ Rh
     tb = np.einsum("nij,nj->ni", Rs, hinge - Rh @ hinge) + ts
 
+    rng = np.random.default_rng(seed)
+
     def track(R, tr, ref, first):
         valid = t >= first
-        return PoseTrack(np.einsum("nij,j->ni", R, ref) + tr, se3.matrix_to_quat(R @ R[first].T), t / 30.0, valid)
+        pos = np.einsum("nij,j->ni", R, ref) + tr + rng.normal(0, noise, (n, 3))
+        q = se3.quat_multiply(se3.matrix_to_quat(R @ R[first].T), se3.rotvec_to_quat(rng.normal(0, 4 * noise, (n, 3))))
+        return PoseTrack(pos, q, t / 30.0, valid)
 
     world = PoseTrack(np.zeros((n, 3)), np.tile([0.0, 0, 0, 1], (n, 1)), t / 30.0)
     return {"world": world, "seat": track(Rs, ts, centre + [0.1, 0.0, 0.0], 0),
@@ -132,6 +136,13 @@ def test_a_parent_the_data_cannot_tell_is_named():
     graph = select_structure(tracks, FitConfig(sigma_pos=0.002, sigma_rot=0.01))
     assert {(j.parent, j.child) for j in graph.joints} == {("world", "seat"), ("seat", "backrest")}
     assert undetermined_parents(graph, tracks) == []
+    # noisy tracks (2 mm, 0.5° a frame): the seat's noise alone turns it 1° and moves the backrest's
+    # point 7 mm at the 95th percentile (QA: the warning was missed) — still said
+    tracks = _chair(noise=0.002)
+    graph = select_structure(tracks, FitConfig())
+    assert [(c, {p, o}) for c, p, o, *_ in undetermined_parents(graph, tracks)] == [("backrest", {"seat", "world"})]
+    tracks = _chair(backrest_from=0, noise=0.002)
+    assert undetermined_parents(select_structure(tracks, FitConfig()), tracks) == []
 
 
 def test_structure_reports_its_warnings(tmp_path, cli):

@@ -99,7 +99,7 @@ def coverage_lines(graph, min_fraction: float = 0.75, max_beyond: float = 0.1,
         known = int(np.isfinite(q).sum())
         if known < min_fraction * len(q):
             lines.append(f"{j.parent} → {j.child}: joint value known in {known} of {len(q)} frames ({tracked} "
-                         f"in the rest): {limits} cover only the tracked motion")
+                         f"in the rest): {limits} {'cover' if ' and ' in limits else 'covers'} only the tracked motion")
         tol = BEYOND_RANGE.get(j.type, 0.0)
         qk = q[np.isfinite(q)]
         out = (qk < j.range[0] - tol) | (qk > j.range[1] + tol)
@@ -165,14 +165,18 @@ def _article(object: str) -> str:
     return ("an " if name[:1].lower() in "aeiou" else "a ") + name
 
 
-def parent_lines(graph, tracks: dict) -> list[str]:
+def parent_lines(graph, tracks: dict, labels: dict[str, str] | None = None) -> list[str]:
     """One line per joint whose parent the data cannot tell from another part
-    (:func:`kinograph.kinematics.structure.undetermined_parents`)."""
+    (:func:`kinograph.kinematics.structure.undetermined_parents`); parts named ``part2
+    (backrest)`` where ``labels`` (the URDF link names) name them otherwise."""
     from kinograph.kinematics.structure import undetermined_parents
 
-    return [f"{c}: tracked (frames {a}-{b}) only while {p} and {o} did not move relative to each other: its joint "
-            f"could be on {o} as well as on {p} (the data cannot tell; the graph says {p})"
-            for c, p, o, a, b in undetermined_parents(graph, tracks)]
+    def name(p: str) -> str:
+        return f"{p} ({labels[p]})" if labels and labels.get(p, p) != p else p
+
+    return [f"{name(c)}: tracked (frames {a}-{b}) only while {name(p)} and {name(o)} did not move relative to each "
+            f"other: its joint could be on {name(o)} as well as on {name(p)} (the data cannot tell; the graph says "
+            f"{name(p)})" for c, p, o, a, b in undetermined_parents(graph, tracks)]
 
 
 POOR_REPLAY = 0.025  # metres: a part whose URDF replay is further off than this (median) is flagged
@@ -230,7 +234,11 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
     if captioned and not report:
         report = ["no part named with a motion verb: vision alone decided every joint"]
     tracks = result.perception.tracks()
-    coverage = (coverage_lines(graph) + parent_lines(graph, tracks) + sliding_lines(result.perception)
+    # URDF links named after the caption's nouns where it named a part ('seat', 'backrest'),
+    # unless its verbs contradict the joint (fusion.caption_names)
+    labels = caption_names(result.fusion, tracks) if captioned else {}
+    links = link_names(graph, labels)
+    coverage = (coverage_lines(graph) + parent_lines(graph, tracks, links) + sliding_lines(result.perception)
                 + dropout_lines(result.perception) + camera_lines(result.perception))
     with output_dir(out, force=force) as tmp:
         extra = {
@@ -246,10 +254,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
             "position_only_parts": position_only_parts(result.perception),
             "seconds": elapsed,
         }
-        # URDF links named after the caption's nouns where it named a part ('seat', 'backrest'),
-        # unless its verbs contradict the joint (fusion.caption_names)
-        labels = caption_names(result.fusion, tracks) if captioned else {}
-        extra["urdf_links"] = link_names(graph, labels)
+        extra["urdf_links"] = links
         extra["link_name_notes"] = name_notes(result.fusion, labels) if captioned else []
         write_urdf(tmp / "model.urdf", graph, name=demo_path.resolve().name, labels=labels)
         replay = replay_summary(tmp / "model.urdf", graph, tracks, labels)

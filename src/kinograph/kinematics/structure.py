@@ -108,7 +108,8 @@ def undetermined_parents(graph: KinematicGraph, tracks: dict[str, PoseTrack], mi
     tracked (with its parent), the parent and that other part did not move relative to each other
     (in 95 % of those frames the parent's pose relative to the other moves the child's reference
     point by at most ``max_move`` m from its median and turns by at most ``max_turn`` rad from
-    the middle frame's), so the child's motion is the same relative to either. A backrest seen
+    the middle frame's — or by at most 4 σ of the tracks' frame-to-frame noise, when larger), so
+    the child's motion is the same relative to either. A backrest seen
     only after the seat had swivelled reclines on the seat or on the world alike. (child, parent
     in the graph, the other, first and last such frame) per joint and other part; the child's
     own descendants are not candidates, and the other must be seen in 90 % of those frames."""
@@ -133,12 +134,22 @@ def undetermined_parents(graph: KinematicGraph, tracks: dict[str, PoseTrack], mi
             if rel.orientations is not None:
                 q = np.asarray(rel.orientations, float)[both]
                 pos = pos + se3.rotate(q, np.broadcast_to(at, pos.shape))
-                if np.percentile(se3.quat_angle(q, np.broadcast_to(q[len(q) // 2], q.shape)), 95) > max_turn:
+                turn = se3.quat_angle(q, np.broadcast_to(q[len(q) // 2], q.shape))
+                if np.percentile(turn, 95) > max(max_turn, 4.0 * _white_noise(se3.quat_log(q))):
                     continue
-            if np.percentile(np.linalg.norm(pos - np.median(pos, axis=0), axis=1), 95) > max_move:
+            if np.percentile(np.linalg.norm(pos - np.median(pos, axis=0), axis=1), 95) > max(max_move, 4.0 * _white_noise(pos)):
                 continue
             out.append((c, p, a, int(both[0]), int(both[-1])))
     return out
+
+
+def _white_noise(x: np.ndarray) -> float:
+    """The frame-to-frame noise σ of a signal (n, d) that rests, from its steps: 1.4826·MAD / √2
+    per coordinate, combined (a slow, smooth motion has small steps: it is not taken for noise)."""
+    if len(x) < 3:
+        return 0.0
+    d = np.diff(np.asarray(x, float), axis=0)
+    return float(np.linalg.norm(1.4826 * np.median(np.abs(d - np.median(d, axis=0)), axis=0) / np.sqrt(2.0)))
 
 
 def rooted_edges(T: nx.Graph, parts: list[str]) -> list[tuple[str, str]]:
