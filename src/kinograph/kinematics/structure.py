@@ -71,8 +71,7 @@ def _pose_at(track: PoseTrack, valid: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 def _to_frame(parent: PoseTrack, valid: np.ndarray, axis: np.ndarray, origin: np.ndarray):
     """Express a parent-local axis and origin in the tracks' frame at the first jointly valid frame."""
-    p0, q0, _ = _pose_at(parent, valid)
-    return se3.rotate(q0, axis), p0 + se3.rotate(q0, origin)
+    return at_zero(_pose_at(parent, valid)[:2], axis, origin)
 
 
 def zero_poses(edges: list[tuple[str, str]], tracks: dict[str, PoseTrack]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
