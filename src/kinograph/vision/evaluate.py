@@ -99,13 +99,18 @@ def _moving_median(err: np.ndarray, moved: np.ndarray, least: float) -> float:
 def match_parts(parts: dict[str, PoseTrack], truth: dict[str, PoseTrack]) -> list[TrackError]:
     """One-to-one assignment of perceived parts to ground-truth parts minimising the median
     translation error — the larger of the overall and the moving-frames median (Hungarian), plus
-    a tenth of the rotation error in radians; returns the errors of the matched pairs."""
+    a tenth of the rotation error in radians — and, to tell apart bodies whose motions differ in
+    a short phase only (a monitor's screen and the neck it tilts on), a quarter of the 90th
+    percentile translation error and a tenth of the 90th percentile rotation error; returns the
+    errors of the matched pairs."""
     pn, tn = list(parts), list(truth)
     if not pn or not tn:
         return []
     E = [[track_error(parts[a], truth[b]) for b in tn] for a in pn]
     cost = np.array([[min(_worst(e.translation_median, e.moving_translation_median), 1e3)
-                      + 0.1 * min(_worst(e.rotation_median, e.moving_rotation_median, 0.0), 10) for e in row] for row in E])
+                      + 0.1 * min(_worst(e.rotation_median, e.moving_rotation_median, 0.0), 10)
+                      + 0.25 * min(_worst(e.translation_p90, 0.0), 1e3) + 0.1 * min(_worst(e.rotation_p90, 0.0), 10)
+                      for e in row] for row in E])
     r, c = linear_sum_assignment(cost)
     return [E[i][j] for i, j in zip(r, c)]
 
