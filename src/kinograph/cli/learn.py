@@ -148,6 +148,22 @@ def camera_lines(perception) -> list[str]:
             f"makes spurious parts and wrong joints likelier — mount the camera if you can"]
 
 
+def latent_lines(perception) -> list[str]:
+    """One line per latent chain (vision.pipeline.latent_links): parts nobody saw, inferred from
+    the motion phases of a tracked part that no single joint explains."""
+    out = []
+    for body in perception.parts:
+        links = [p.name for p in perception.parts if p.latent_of == body.name]
+        if not links:
+            continue
+        phases = ", ".join(f"frames {a}-{b - 1} {ty}" for a, b, ty in body.chain_phases)
+        out.append(f"{', '.join(links)}: not seen — {'links' if len(links) > 1 else 'the link'} of a serial chain "
+                   f"inferred from {body.name}'s motion, which no single joint explains: it moved one joint at a "
+                   f"time ({phases}); the chain's order is a prior, joints about or along the vertical nearest the "
+                   f"static scene (one pass of each joint cannot tell it)")
+    return out
+
+
 def sliding_lines(perception) -> list[str]:
     """One line per part whose features are mostly on straight image edges and moved along them
     (vision.pipeline.sliding_parts): its motion, and the joint fitted to it, are unreliable."""
@@ -239,7 +255,7 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
     labels = caption_names(result.fusion, tracks) if captioned else {}
     links = link_names(graph, labels)
     coverage = (coverage_lines(graph) + parent_lines(graph, tracks, links) + sliding_lines(result.perception)
-                + dropout_lines(result.perception) + camera_lines(result.perception))
+                + dropout_lines(result.perception) + camera_lines(result.perception) + latent_lines(result.perception))
     with output_dir(out, force=force) as tmp:
         extra = {
             "demo": str(demo_path),

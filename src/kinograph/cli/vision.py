@@ -95,18 +95,19 @@ def perceive(
     con = make_console()
     con.print(f"[bold]{demo}[/]: {p.n_frames} frames, {p.trajectories.n_tracks} trajectories, "
               f"N_v = [bold]{p.n_parts}[/] part(s)")
-    t = Table("part", "trajectories", "frames seen", "motion p95 (m)", "rotation p95 (deg)", "rigid rms (mm)")
+    t = Table("part", "found by", "trajectories", "frames seen", "motion p95 (m)", "rotation p95 (deg)", "rigid rms (mm)")
     import math
 
     for part in p.parts:
-        t.add_row(part.name, str(part.n_trajectories), f"{part.frames_seen}/{p.n_frames}", f"{part.motion:.3f}",
+        t.add_row(part.name, part.source if part.latent_of is None else f"latent ({part.latent_of}'s chain)",
+                  str(part.n_trajectories), f"{part.frames_seen}/{p.n_frames}", f"{part.motion:.3f}",
                   f"{math.degrees(part.rotation):.1f}", f"{1000 * part.rms:.1f}")
     con.print(t)
     for r in p.rejected:
         con.print(f"  not a part: cluster {r.cluster} ({r.n_trajectories} trajectories): {r.reason}")
-    from kinograph.cli.learn import camera_lines, dropout_lines, sliding_lines
+    from kinograph.cli.learn import camera_lines, dropout_lines, latent_lines, sliding_lines
 
-    for line in sliding_lines(p) + dropout_lines(p) + camera_lines(p):
+    for line in sliding_lines(p) + dropout_lines(p) + camera_lines(p) + latent_lines(p):
         con.print(line, markup=False)
     tm = p.timings
     total = sum(tm.values())

@@ -333,6 +333,7 @@ def evaluate_demo(path: str | os.PathLike, config: BenchConfig = BenchConfig(),
         "size": [demo.camera.width, demo.camera.height],
         "n_truth": gt.n_parts,
         "n_vision": n_v,
+        "n_vision_by_source": {src: sum(p.source == src for p in perception.parts) for src in ("features", "depth", "latent")},
         "up": None if fusion_config.fit.up is None else list(fusion_config.fit.up),  # the vertical held to
         "captions": list(demo.captions),
         "match": {"mapping": match_gt.mapping, "spurious": list(match_gt.spurious), "errors": list(match_gt.errors)},

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+from kinograph.vision.depth import DepthConfig
 
 
 @dataclass(frozen=True)
@@ -73,6 +75,15 @@ class VisionConfig:
                         hinge by 4.6 mm; the arm segments of the same videos miss theirs by 15-21 mm.
       split_free_bodies: before rejecting such a part, try to split off the hand mixed into it
                         (pipeline.split_free_body) and keep the jointed piece.
+      latent_chains:    a part that no 1-DOF joint explains but whose motion is a sequence of
+                        1-DOF phases between rests (a black monitor's screen: swivelled, lifted,
+                        tilted) is kept, with the links of that serial chain nobody saw as parts of
+                        their own (kinograph.kinematics.chain; pipeline.latent_links).
+      depth_bodies:     also find moving surfaces in the depth images alone (a black screen, a
+                        bicycle's thin frame: no texture to track), kinograph.vision.depth with the
+                        settings ``depth``, and add those that add to the feature parts
+                        (pipeline.add_depth_parts); depth_joint_error (m): a depth body's best
+                        1-DOF joint to the static scene must miss it by at most this.
       split_articulated: split off a sub-body whose trajectories all step at one time under the
                         part's motion and that articulates on the rest while it holds still (a
                         backrest reclined on its seat; pipeline.split_articulated).
@@ -168,6 +179,10 @@ class VisionConfig:
     max_joint_ratio: float = 6.0
     joint_noise_floor: float = 0.0008
     split_free_bodies: bool = True
+    latent_chains: bool = True
+    depth_bodies: bool = True
+    depth_joint_error: float = 0.005
+    depth: DepthConfig = field(default_factory=DepthConfig)
     split_articulated: bool = True
     reject_rigid: bool = True
     min_motion_snr: float = 10.0

@@ -50,7 +50,13 @@ class Part:
     rms: median per-frame rigid-fit residual (m); motion: robust maximum (95th percentile over the
     seen frames) of the reference point's displacement relative to the background (m); rotation:
     the same of its rotation (rad); points: (k, 3) its
-    features' positions (camera0) at the first frame it is seen.
+    features' positions (camera0) at the first frame it is seen; latent_of: for a link of a latent
+    chain (:func:`latent_links`) — seen by nobody, inferred from the motion phases of a tracked
+    part — that part's name (its cluster is negative, it has no features), else None;
+    chain_phases: for the tracked body of a latent chain, its motion phases (start, stop frame,
+    joint type) in time order, else empty.
+    source: what found it — ``features`` (clustered feature trajectories), ``depth`` (a moving
+    surface tracked in the depth images, kinograph.vision.depth; no features) or ``latent``.
     """
 
     name: str
@@ -62,6 +68,9 @@ class Part:
     motion: float
     rotation: float
     points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False)
+    latent_of: str | None = None
+    chain_phases: tuple[tuple[int, int, str], ...] = ()
+    source: str = "features"
 
 
 @dataclass(frozen=True)
@@ -741,8 +750,10 @@ def _position_only(part: "Part") -> "Part":
 
 
 def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamps: np.ndarray | None = None,
-            rng: np.random.Generator | None = None) -> tuple[list[Part], ClusterMotion | None, int, list[Rejected], Clustering, dict[str, float]]:
-    """Cluster trajectories and turn the clusters into parts (no I/O; used by :func:`perceive`)."""
+            rng: np.random.Generator | None = None, up: np.ndarray | None = None,
+            ) -> tuple[list[Part], ClusterMotion | None, int, list[Rejected], Clustering, dict[str, float]]:
+    """Cluster trajectories and turn the clusters into parts (no I/O; used by :func:`perceive`).
+    ``up``: the scene's vertical in camera0, if known (orders the joints of a latent chain)."""
     cfg = config
     rng = np.random.default_rng(cfg.seed) if rng is None else rng
     T = traj.n_frames
@@ -800,7 +811,7 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
             cands.append(cand)
     parts = _renamed(cands)
     # the late rules, in order: each takes the parts the previous ones kept
-    ctx = _Rules(traj, labels, base, cfg, rng, timestamps, rejected)
+    ctx = _Rules(traj, labels, base, cfg, rng, timestamps, rejected, up)
     for on, rule in (
         (cfg.join_fragments, _join_fragments),
         (cfg.max_joint_ratio > 0, _free_bodies),
@@ -810,6 +821,7 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
         (cfg.split_articulated, _sub_bodies),
         (cfg.reject_rigid or cfg.min_motion_snr > 0 or cfg.min_member_snr > 0, _static_parts),
         (cfg.line_width > 0, _unobservable_rotations),
+        (cfg.latent_chains, _latent_chains),
     ):
         if on and parts:
             parts = rule(parts, ctx)
@@ -820,8 +832,11 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
 
 def _renamed(parts: list[Part]) -> list[Part]:
     """The parts, largest first, named part1, part2, ..."""
-    parts = sorted(parts, key=lambda p: -p.n_trajectories)
-    return [replace(p, name=f"part{i + 1}", track=replace(p.track, name=f"part{i + 1}")) for i, p in enumerate(parts)]
+    parts = sorted(parts, key=lambda p: -p.n_trajectories)  # (stable: a latent chain's links stay in order)
+    new = {p.name: f"part{i + 1}" for i, p in enumerate(parts)}  # (the body a latent link names)
+    return [replace(p, name=f"part{i + 1}", track=replace(p.track, name=f"part{i + 1}"),
+                    latent_of=None if p.latent_of is None else new.get(p.latent_of, p.latent_of))
+            for i, p in enumerate(parts)]
 
 
 @dataclass
@@ -837,6 +852,8 @@ class _Rules:
     rng: np.random.Generator
     timestamps: np.ndarray | None
     rejected: list[Rejected]
+    up: np.ndarray | None = None
+    chain_bodies: set[int] = field(default_factory=set)  # clusters kept as the body of a latent chain
 
     def reject(self, p: Part, reason: str, n_trajectories: int | None = None, **detail: float) -> None:
         n = p.n_trajectories if n_trajectories is None else n_trajectories
@@ -867,9 +884,48 @@ def _free_bodies(parts: list[Part], r: _Rules) -> list[Part]:
             r.reject(p, "free body; the jointed piece of its split kept as a part", p.n_trajectories - piece.n_trajectories,
                      joint_residual_ratio=ratio, piece_ratio=r2, piece_trajectories=float(piece.n_trajectories))
             keep.append(piece)
+        elif r.cfg.latent_chains and _chain_of(p, r) is not None:
+            r.chain_bodies.add(p.cluster)  # its links are added once the hand rules have judged it
+            keep.append(p)
         else:
             r.reject(p, "no 1-DOF joint explains its motion (free body: hand/arm)", joint_residual_ratio=ratio)
     return keep
+
+
+def _chain_of(p: Part, r: "_Rules"):
+    from kinograph.kinematics.chain import ChainConfig, latent_chain
+
+    cfg = ChainConfig(max_joint_ratio=r.cfg.max_joint_ratio, noise_floor=r.cfg.joint_noise_floor,
+                      max_error=r.cfg.depth_joint_error if p.source == "depth" else None)
+    return latent_chain(p.track, r.up, cfg)
+
+
+def latent_links(p: Part, chain) -> list[Part]:
+    """The links of ``chain`` between the static scene and ``p`` (its tracked body) as parts:
+    their pose tracks, no features (cluster ``-1000 - k``), ``latent_of`` = p's name."""
+    out = []
+    for k, tr in enumerate(chain.links[:-1]):
+        v = tr.valid
+        d = np.linalg.norm(tr.positions[v] - tr.positions[v][0], axis=1)
+        a = se3.quat_angle(tr.orientations[v], tr.orientations[v][:1])
+        out.append(Part(f"{p.name}~{k + 1}", -1000 - 10 * max(p.cluster, 0) - k, replace(tr, name=f"{p.name}~{k + 1}"),
+                        0, int(v.sum()), p.rms, float(np.percentile(d, 95)), float(np.percentile(a, 95)),
+                        latent_of=p.name, source="latent"))
+    return out
+
+
+def _latent_chains(parts: list[Part], r: _Rules) -> list[Part]:
+    """The bodies of latent chains that survived the hand rules get their chain's links (the
+    chain found again on the body's final track)."""
+    out = []
+    for p in parts:
+        if p.cluster in r.chain_bodies and not p.chain_phases and (chain := _chain_of(p, r)) is not None:
+            phases = sorted((a, b, ph.type) for ph, runs in zip(chain.phases, chain.runs) for a, b in runs)
+            out.append(replace(p, chain_phases=tuple(phases)))
+            out.extend(latent_links(p, chain))
+        else:
+            out.append(p)
+    return out
 
 
 def _attached_hands(parts: list[Part], r: _Rules) -> list[Part]:
@@ -1062,6 +1118,168 @@ def _track_all(it, tracker: "FeatureTracker", config: VisionConfig, progress, n_
     return tracker.result(), {"read": t_read, "tags": t_tags, "track": t_track}, dict(tracker.stats)
 
 
+# ----------------------------------------------------------------------------------------------
+# depth bodies: moving surfaces without texture (kinograph.vision.depth) among the feature parts
+
+
+def _clean_track(tr: PoseTrack, name: str) -> PoseTrack:
+    """A track with finite poses everywhere (0 / the identity where unseen), as parts have."""
+    v = tr.valid.copy()
+    p = np.where(v[:, None], np.nan_to_num(tr.positions), 0.0)
+    q = np.where(v[:, None], np.nan_to_num(tr.orientations), np.array([0.0, 0.0, 0.0, 1.0]))
+    return PoseTrack(p, q, tr.timestamps, v, name, tr.frame)
+
+
+def depth_part(body, k: int) -> Part:
+    """A :class:`kinograph.vision.depth.DepthBody` as a part (source ``depth``, cluster -2000-k,
+    no feature trajectories)."""
+    tr = _clean_track(body.track, f"depth{k + 1}")
+    v = tr.valid
+    d = np.linalg.norm(tr.positions[v] - tr.positions[v][0], axis=1)
+    a = se3.quat_angle(tr.orientations[v], tr.orientations[v][:1])
+    rms = float(np.nanmedian(body.rms[v])) if v.any() else float("nan")
+    return Part(f"depth{k + 1}", -2000 - k, tr, 0, int(v.sum()), rms, float(np.percentile(d, 95)) if len(d) else 0.0,
+                float(np.percentile(a, 95)) if len(a) else 0.0, np.asarray(body.points, float), source="depth")
+
+
+def _points_at(p: Part, t: int) -> np.ndarray:
+    """A part's points (at its first seen frame) moved to frame t (both seen)."""
+    tr = p.track
+    f = int(np.flatnonzero(tr.valid)[0])
+    if tr.orientations is None:  # a position-only part: its translation
+        return p.points - tr.positions[f] + tr.positions[t]
+    R = se3.quat_to_matrix(se3.quat_multiply(tr.orientations[t], se3.quat_conjugate(tr.orientations[f])))
+    return (p.points - tr.positions[f]) @ R.T + tr.positions[t]
+
+
+def surface_overlap(a: Part, b: Part, tol: float = 0.03) -> float:
+    """Fraction of ``a``'s points within ``tol`` m of ``b``'s at the first frame both are seen
+    (0 when they never are): are they one surface?"""
+    from scipy.spatial import cKDTree
+
+    common = np.flatnonzero(a.track.valid & b.track.valid)
+    if len(common) == 0 or len(a.points) == 0 or len(b.points) == 0:
+        return 0.0
+    t = int(common[0])
+    d, _ = cKDTree(_points_at(b, t)).query(_points_at(a, t), distance_upper_bound=tol)
+    return float(np.mean(np.isfinite(d)))
+
+
+def moving_mask(track: PoseTrack) -> np.ndarray:
+    """(n,) the frames in which a track moves (kinematics.chain's motion phases)."""
+    from kinograph.kinematics.chain import motion_phases
+
+    m = np.zeros(len(track), bool)
+    for a, b in motion_phases(track):
+        m[a:b] = True
+    return m
+
+
+def moves_alike(a: PoseTrack, b: PoseTrack, tol: float = 0.03, tol_rot: float = 0.14, min_common: int = 10) -> bool:
+    """Whether two tracks are one rigid body over the frames both are seen (≥ ``min_common``):
+    the pose of ``a`` in ``b``'s frame stays within ``tol`` m and ``tol_rot`` rad of its median
+    in 90 % of them."""
+    rel = a.relative_to(b)
+    v = rel.valid
+    if v.sum() < min_common:
+        return False
+    p = rel.positions[v]
+    dp = np.linalg.norm(p - np.median(p, axis=0), axis=1)
+    q = rel.orientations[v]
+    ang = se3.quat_angle(q, se3.mean_quat(q)[None])
+    return float(np.percentile(dp, 90)) <= tol and float(np.percentile(ang, 90)) <= tol_rot
+
+
+def world_joint_error(p: Part) -> float:
+    """Position error (m) of the best prismatic or revolute joint to the static scene (inf when
+    none can be fitted)."""
+    from kinograph.kinematics.models import FitConfig, fit_all
+
+    try:
+        return float(fit_all(p.track, FitConfig(), types=("prismatic", "revolute")).best.pos_error)
+    except (KinographError, ValueError, np.linalg.LinAlgError):
+        return float("inf")
+
+
+def add_depth_parts(parts: list[Part], bodies: list, r: "_Rules", n_active: int) -> list[Part]:
+    """The feature parts with the depth bodies that add to them (docs/vision.md, "Depth bodies").
+
+    A depth body must be seen long enough, move beyond its noise and not be rigid to the scene
+    (the tests of feature clusters), and a 1-DOF joint to the static scene must explain it within
+    ``depth_joint_error`` (a fixed bound: the frame-to-frame jitter of an ICP track says little
+    about its drift; an arm that holds the object misses its best joint by 7-27 mm, the objects'
+    parts by 1-5) or a latent chain must. On the surface of a feature part (half of that part's
+    features within 3 cm of it) or moving as it does, it is that part: it is dropped when the
+    part is seen in ≥ 80 % of the body's moving frames (features are the finer tracker), else it
+    replaces the part (and any latent links of it): it saw more of the motion. It must not hold
+    another part as a hand does. A feature part that moves as a latent link does is that link."""
+    cfg = r.cfg
+    cands: list[Part] = []
+    for k, body in enumerate(bodies):
+        b = depth_part(body, k)
+        info = {"motion_m": b.motion, "rotation_rad": b.rotation, "rms_m": b.rms}
+        if b.frames_seen < max(cfg.min_track_frames, cfg.min_seen_fraction * n_active):
+            r.reject(b, "depth body: short-lived", **info)
+        elif b.motion < cfg.min_motion and b.rotation < cfg.min_rotation:
+            r.reject(b, "depth body: static", **info)
+        elif cfg.min_motion_snr > 0 and moves_within_noise(b, cfg.min_motion_snr):
+            r.reject(b, "depth body: static: moves within its pose noise", **info)
+        elif cfg.reject_rigid and rigid_to_scene(b):
+            r.reject(b, "depth body: static: rigid is its best model relative to the static scene", **info)
+        elif (err := world_joint_error(b)) <= cfg.depth_joint_error:
+            cands.append(b)
+        elif cfg.latent_chains and _chain_of(b, r) is not None:
+            r.chain_bodies.add(b.cluster)
+            cands.append(b)
+        else:
+            r.reject(b, "depth body: no 1-DOF joint to the static scene explains its motion (hand/arm, or a piece "
+                        "tracked poorly)", joint_error_m=err, **info)
+    out = list(parts)
+    for b in list(cands):
+        mv = moving_mask(b.track)
+        for q in [q for q in out if q.source == "features"]:
+            if surface_overlap(q, b) < 0.5 and not moves_alike(b.track, q.track):
+                continue
+            cover = float(np.mean(q.track.valid[mv])) if mv.any() else 1.0
+            if cover >= 0.8:
+                r.reject(b, f"depth body: the surface of {q.name}, which features track through its motion",
+                         coverage=cover)
+                cands.remove(b)
+                break
+            r.reject(q, f"the surface of a depth body that tracks more of its motion ({cover:.0%} of it seen here)",
+                     coverage=cover)
+            out = [p for p in out if p.name != q.name and p.latent_of != q.name]
+    drop: set[str] = set()
+    for b in cands:
+        for q in out + cands:
+            if q.name == b.name or q.name in drop:
+                continue
+            hold = holds(b, q, _track_motion(b), _track_motion(q), cfg)
+            if hold is not None:
+                drop.add(b.name)
+                r.reject(b, f"depth body: follows {q.name} loosely while it moves (hand)", follow_spread_m=hold[0],
+                         follow_rotation_rad=hold[1])
+                break
+    kept = [b for b in cands if b.name not in drop]
+    out = _latent_chains(out + kept, r) if cfg.latent_chains else out + kept
+    # a feature part that moves as a latent link does is that link: the link is dropped when the
+    # part is seen in ≥ 80 % of its moving frames, else the part (seen in part of the video)
+    drop = set()
+    for L in [p for p in out if p.source == "latent"]:
+        for q in [q for q in out if q.source == "features" and q.name not in drop]:
+            if moves_alike(q.track, L.track):
+                mv = moving_mask(L.track)
+                cover = float(np.mean(q.track.valid[mv])) if mv.any() else 1.0
+                if cover >= 0.8:
+                    drop.add(L.name)
+                else:
+                    drop.add(q.name)
+                    r.reject(q, f"moves as a latent link of a chain that sees more of its motion ({cover:.0%} of it "
+                                f"seen here)", coverage=cover)
+                break
+    return [p for p in out if p.name not in drop]
+
+
 def perceive(demo, config: VisionConfig = VisionConfig(), progress: Callable[[int, int], None] | None = None,
              stop: int | None = None) -> Perception:
     """Run the vision pipeline on a :class:`kinograph.io.demo.Demo` (frames streamed from disk).
@@ -1069,19 +1287,19 @@ def perceive(demo, config: VisionConfig = VisionConfig(), progress: Callable[[in
     ``stop``: only the first ``stop`` frames. ``progress(done, total)`` is called per frame.
     """
     T = demo.n_frames if stop is None else min(stop, demo.n_frames)
-    traj, timings, stats = track_frames(demo.frames(stop=T), demo.camera, config, progress, T)
+    kept_depth: list[np.ndarray] = []  # the depth images at the depth tracker's stride, kept while streaming
+    step = config.depth.step
+
+    def keeping(frames):
+        for f in frames:
+            if config.depth_bodies:
+                kept_depth.append(np.asarray(f.depth, np.float32)[step // 2::step, step // 2::step].copy())
+            yield f
+
+    traj, timings, stats = track_frames(keeping(demo.frames(stop=T)), demo.camera, config, progress, T)
     fps = float(getattr(demo.camera, "fps", 30.0) or 30.0)
     ts = np.arange(traj.n_frames) / fps
-    parts, base, bg, rejected, clus, t2 = analyse(traj, config, ts)
-    timings.update(t2)
-    n = traj.n_frames
-    if base is None:
-        background = PoseTrack(np.zeros((n, 3)), np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)), ts, np.zeros(n, bool), "background", "camera0")
-    else:
-        background = _motion_track(base, "background", ts)
-    stats.update({"n_trajectories": traj.n_tracks, "n_clusters": clus.n_clusters, "trajectory_bytes": traj.nbytes,
-                  "background_trajectories": int(base.n_tracks) if base is not None else 0})
-    up = None
+    up = None  # the vertical, from the first depth image: orders latent chains (and the joint fits later)
     if T > 0:
         z = next(iter(demo.frames(stop=1))).depth
         read = z > 0
@@ -1093,6 +1311,28 @@ def perceive(demo, config: VisionConfig = VisionConfig(), progress: Callable[[in
             t = time.perf_counter()
             up = estimate_up(z, demo.camera)
             timings["up"] = time.perf_counter() - t
+    parts, base, bg, rejected, clus, t2 = analyse(traj, config, ts, up=up)
+    timings.update(t2)
+    if config.depth_bodies and kept_depth and base is not None:
+        from kinograph.vision.depth import depth_bodies
+
+        t = time.perf_counter()
+        bodies = depth_bodies(demo, config=config.depth, depth=np.stack(kept_depth))
+        timings["depth"] = time.perf_counter() - t
+        t = time.perf_counter()
+        ctx = _Rules(traj, clus.labels, base, config, np.random.default_rng(config.seed), ts, rejected, up,
+                     {p.cluster for p in parts if p.chain_phases})
+        parts = _renamed(add_depth_parts(parts, bodies, ctx, active_frames(traj)))
+        stats["depth_bodies"] = len(bodies)
+        timings["depth_select"] = time.perf_counter() - t
+        del kept_depth[:]
+    n = traj.n_frames
+    if base is None:
+        background = PoseTrack(np.zeros((n, 3)), np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)), ts, np.zeros(n, bool), "background", "camera0")
+    else:
+        background = _motion_track(base, "background", ts)
+    stats.update({"n_trajectories": traj.n_tracks, "n_clusters": clus.n_clusters, "trajectory_bytes": traj.nbytes,
+                  "background_trajectories": int(base.n_tracks) if base is not None else 0})
     return Perception(parts, background, bg, rejected, traj, clus, n, timings, stats, up)
 
 
@@ -1236,7 +1476,8 @@ def perception_to_dict(p: Perception, with_tracks: bool = True) -> dict[str, Any
     for part in p.parts:
         e: dict[str, Any] = {"id": part.name, "cluster": part.cluster, "n_trajectories": part.n_trajectories,
                              "frames_seen": part.frames_seen, "rms_m": part.rms, "motion_m": part.motion,
-                             "rotation_deg": float(np.degrees(part.rotation))}
+                             "rotation_deg": float(np.degrees(part.rotation)), "source": part.source, "latent_of": part.latent_of,
+                             "chain_phases": [{"start": a, "stop": b, "type": ty} for a, b, ty in part.chain_phases]}
         if with_tracks:
             e["track"] = track_to_dict(part.track)
         d["parts"].append(e)

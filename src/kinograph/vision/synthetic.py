@@ -209,6 +209,44 @@ def drawers_scene(intr: Intrinsics, n_frames: int, travel: float = 0.25) -> Scen
     return Scene(patches, intr)
 
 
+def rot_x(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def monitor_scene(intr: Intrinsics, n_frames: int, swivel: float = 0.5, lift: float = 0.09,
+                  tilt: float = 0.35, order: tuple[str, ...] = ("lift", "swivel", "tilt")) -> Scene:
+    """A wall at 2.4 m and a monitor screen 0.5×0.3 m at 1.6 m whose stand nobody sees: the base
+    swivels ``swivel`` rad about the vertical (camera -y) through the stand, the neck lifts the
+    screen ``lift`` m along it, the screen tilts ``tilt`` rad about a horizontal axis at the
+    neck's top — one joint at a time, in ``order``, each over a fifth of the video."""
+    stand = np.array([0.0, 0.0, 1.65])  # the vertical axis's point (behind the screen)
+    top0 = np.array([0.0, 0.0, 1.65])  # the tilt hinge (the neck's top) at zero
+
+    def q(name: str, f: int) -> float:
+        i = order.index(name)
+        s = f / max(n_frames - 1, 1)
+        lo = 0.1 + 0.28 * i
+        return _smooth((s - lo) / 0.2)
+
+    def screen(f: int) -> Pose:
+        Rs = rot_y(swivel * q("swivel", f))
+        Rt = rot_x(tilt * q("tilt", f))
+        up = np.array([0.0, -1.0, 0.0])
+        # T = swivel(about stand) · lift · tilt(about top0), applied to the screen's own frame
+        R = Rs @ Rt
+        centre = np.array([0.0, 0.0, 1.6])
+        c = Rt @ (centre - top0) + top0 + lift * q("lift", f) * up
+        c = Rs @ (c - stand) + stand
+        return R, c
+
+    patches = [
+        Patch("wall", (4.0, 3.0), lambda f: (np.eye(3), np.array([0.0, 0.0, 2.4])), 21, "world"),
+        Patch("screen", (0.5, 0.3), screen, 22, "screen"),
+    ]
+    return Scene(patches, intr)
+
+
 def apriltag_image(tag_id: int, pixels: int = 120, margin: int = 20) -> np.ndarray:
     """RGB picture of AprilTag 36h11 ``tag_id``: the marker (``pixels`` wide) inside a white
     margin. The black square's edge is pixels / (pixels + 2·margin) of the picture's."""
