@@ -42,7 +42,7 @@ and moved away); callers reject bodies whose motion no joint explains.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
@@ -60,7 +60,9 @@ __all__ = ["DepthConfig", "DepthBody", "depth_bodies", "load_depth"]
 class DepthConfig:
     """Thresholds of :func:`depth_bodies` (metres, frames, pixels of the reduced image).
 
-    step:            pixel stride of the reduced-resolution depth (4: 640x480 -> 160x120).
+    step:            pixel stride of the reduced-resolution depth; 0 (the default) = about 160
+                     pixels across whatever the camera's width (:func:`resolved_step`: 640x480 ->
+                     4, 320x240 -> 2), so the other settings mean the same at every resolution.
     quant0, quant2:  depth noise / quantisation step model q(z) = quant0 + quant2·z² (m).
     ref_frames:      the reference depth is the median of the first frames' valid readings.
     change_min, change_k: a reading differs from the reference if by more than
@@ -100,7 +102,7 @@ class DepthConfig:
     seed:            random seed (model subsampling).
     """
 
-    step: int = 4
+    step: int = 0
     quant0: float = 0.001
     quant2: float = 0.003
     ref_frames: int = 3
@@ -157,6 +159,11 @@ class DepthBody:
 
 # ------------------------------------------------------------------------------------------------
 # input
+
+
+def resolved_step(config: DepthConfig, width: int) -> int:
+    """The pixel stride ``config.step``, or for 0 the one that leaves about 160 pixels across."""
+    return int(config.step) if config.step > 0 else max(1, int(round(width / 160)))
 
 
 def load_depth(demo, step: int = 4, progress: Callable | None = None) -> np.ndarray:
@@ -650,12 +657,12 @@ def depth_bodies(demo, known: list[np.ndarray] | None = None, config: DepthConfi
     ``known``: optional (k, 3) point sets (camera0, at frame 0 — map a feature part's points seen
     first at a later frame back to frame 0 first) of parts found otherwise; regions holding at
     least ``known_min`` and ``known_fraction`` of a set's points are not reported. ``progress(i, n)`` is called now and then. Bodies are returned
-    largest first. ``depth``: the depth images already read at stride ``config.step`` (as
+    largest first. ``depth``: the depth images already read at stride :func:`resolved_step` (as
     :func:`load_depth` returns them; the vision pipeline keeps them while it tracks features).
     See the module docstring for the method and its assumptions (static camera).
     """
-    cfg = config
     cam = demo.camera
+    cfg = replace(config, step=resolved_step(config, int(cam.width)))
     Z = load_depth(demo, cfg.step) if depth is None else np.asarray(depth, np.float32)
     T, h, w = Z.shape
     ref = _reference(Z, cfg.ref_frames)

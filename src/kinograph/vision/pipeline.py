@@ -1212,7 +1212,8 @@ def add_depth_parts(parts: list[Part], bodies: list, r: "_Rules", n_active: int)
     features within 3 cm of it) or moving as it does, it is that part: it is dropped when the
     part is seen in ≥ 80 % of the body's moving frames (features are the finer tracker), else it
     replaces the part (and any latent links of it): it saw more of the motion. It must not hold
-    another part as a hand does. A feature part that moves as a latent link does is that link."""
+    another part as a hand does (:func:`holds`, judged against the parts seen at least as long
+    as it). A feature part that moves as a latent link does is that link."""
     cfg = r.cfg
     cands: list[Part] = []
     for k, body in enumerate(bodies):
@@ -1252,7 +1253,8 @@ def add_depth_parts(parts: list[Part], bodies: list, r: "_Rules", n_active: int)
     drop: set[str] = set()
     for b in cands:
         for q in out + cands:
-            if q.name == b.name or q.name in drop:
+            # (a hand is seen only while it manipulates: not longer than what it holds)
+            if q.name == b.name or q.name in drop or b.frames_seen > q.frames_seen:
                 continue
             hold = holds(b, q, _track_motion(b), _track_motion(q), cfg)
             if hold is not None:
@@ -1288,7 +1290,9 @@ def perceive(demo, config: VisionConfig = VisionConfig(), progress: Callable[[in
     """
     T = demo.n_frames if stop is None else min(stop, demo.n_frames)
     kept_depth: list[np.ndarray] = []  # the depth images at the depth tracker's stride, kept while streaming
-    step = config.depth.step
+    from kinograph.vision.depth import resolved_step
+
+    step = resolved_step(config.depth, int(demo.camera.width))
 
     def keeping(frames):
         for f in frames:
