@@ -268,6 +268,9 @@ def run_learn(demo_path: Path, caption, captions_file, language: str, backend: s
             "mentions": [m.to_dict() for m in result.mentions],
             "caption_report": report,
             "position_only_parts": position_only_parts(result.perception),
+            # features, depth (tracked in the depth images) or latent (a chain's link nobody saw)
+            "parts_found_by": {p.name: p.source for p in result.perception.parts},
+            "latent_links": {p.name: p.latent_of for p in result.perception.parts if p.latent_of is not None},
             "seconds": elapsed,
         }
         extra["urdf_links"] = links

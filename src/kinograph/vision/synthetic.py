@@ -215,13 +215,11 @@ def rot_x(a: float) -> np.ndarray:
 
 
 def monitor_scene(intr: Intrinsics, n_frames: int, swivel: float = 0.5, lift: float = 0.09,
-                  tilt: float = 0.35, order: tuple[str, ...] = ("lift", "swivel", "tilt"),
-                  textured: bool = True) -> Scene:
+                  tilt: float = 0.35, order: tuple[str, ...] = ("lift", "swivel", "tilt")) -> Scene:
     """A wall at 2.4 m and a monitor screen 0.5×0.3 m at 1.6 m whose stand nobody sees: the base
     swivels ``swivel`` rad about the vertical (camera -y) through the stand, the neck lifts the
     screen ``lift`` m along it, the screen tilts ``tilt`` rad about a horizontal axis at the
-    neck's top — one joint at a time, in ``order``, each over a fifth of the video.
-    ``textured`` False: a uniformly black screen (no feature to track)."""
+    neck's top — one joint at a time, in ``order``, each over a fifth of the video."""
     stand = np.array([0.0, 0.0, 1.65])  # the vertical axis's point (behind the screen)
     top0 = np.array([0.0, 0.0, 1.65])  # the tilt hinge (the neck's top) at zero
 
@@ -244,8 +242,7 @@ def monitor_scene(intr: Intrinsics, n_frames: int, swivel: float = 0.5, lift: fl
 
     patches = [
         Patch("wall", (4.0, 3.0), lambda f: (np.eye(3), np.array([0.0, 0.0, 2.4])), 21, "world"),
-        Patch("screen", (0.5, 0.3), screen, 22, "screen",
-              image=None if textured else np.full((8, 8, 3), 12, np.uint8)),
+        Patch("screen", (0.5, 0.3), screen, 22, "screen"),
     ]
     return Scene(patches, intr)
 
