@@ -407,3 +407,49 @@ def test_a_smooth_few_feature_door_is_not_a_free_body():
     arm_q = se3.rotvec_to_quat(np.c_[0.5 * np.sin(3 * s), 0.4 * s, 0.3 * s * s])
     arm = part("arm", arm_pos, arm_q)
     assert joint_ratio(arm, [], noise_floor=cfg.joint_noise_floor) > cfg.max_joint_ratio
+
+
+def _thinned(traj, ids, keep_every: int, seed: int = 0):
+    """``traj`` with the observations of trajectories ``ids`` kept in one frame of ``keep_every``
+    (at a per-trajectory phase) and at their first and last frame: KLT still followed them, the
+    lift refused their depth in between."""
+    from kinograph.vision.tracking import Trajectories
+
+    first = np.full(traj.n_tracks, traj.n_frames)
+    last = np.full(traj.n_tracks, -1)
+    np.minimum.at(first, traj.track, traj.frame)
+    np.maximum.at(last, traj.track, traj.frame)
+    phase = np.random.default_rng(seed).integers(0, keep_every, traj.n_tracks)
+    t, f = traj.track, traj.frame
+    keep = ~np.isin(t, ids) | ((f + phase[t]) % keep_every == 0) | (f == first[t]) | (f == last[t])
+    return Trajectories(f[keep], t[keep], traj.xyz[keep], traj.uv[keep], traj.n_frames, traj.n_tracks)
+
+
+def test_features_whose_depth_is_mostly_unreadable_are_an_occlusion_boundary_not_a_part():
+    """A cluster whose trajectories have a 3-D reading in a third of the frames KLT followed them
+    (corners where a thin part's outline crosses the background) is rejected — when the depth
+    tracker runs, which sees a thin part of its own; the same door with its depth read in every
+    frame, or in 85 % of them, is kept."""
+    from kinograph.vision.config import VisionConfig
+    from kinograph.vision.pipeline import analyse, depth_readable
+
+    T = 100
+    traj = _door_and_arm_trajectories(T, door_moves_at_ends=True)
+    door = np.arange(40)
+    assert depth_readable(traj, door) == 1.0
+    sparse = _thinned(traj, door, 3)
+    assert 0.3 < depth_readable(sparse, door) < 0.4
+    parts, _, _, rejected, _, _ = analyse(sparse, VisionConfig(), np.arange(T) / 30.0)
+    assert parts == [] and any(r.reason.startswith("occlusion boundary") for r in rejected)
+    for off in (replace(VisionConfig(), min_depth_readable=0.0), replace(VisionConfig(), depth_bodies=False)):
+        parts, *_ = analyse(sparse, off, np.arange(T) / 30.0)  # without the depth tracker: kept
+        assert len(parts) == 1 and parts[0].motion > 0.3
+
+    rng = np.random.default_rng(1)
+    holes = ~np.isin(traj.track, door) | (rng.random(len(traj.frame)) > 0.15)
+    from kinograph.vision.tracking import Trajectories
+
+    holey = Trajectories(traj.frame[holes], traj.track[holes], traj.xyz[holes], traj.uv[holes], T, traj.n_tracks)
+    assert 0.8 < depth_readable(holey, door) < 0.9
+    parts, *_ = analyse(holey, VisionConfig(), np.arange(T) / 30.0)
+    assert len(parts) == 1 and parts[0].motion > 0.3

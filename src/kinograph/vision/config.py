@@ -96,6 +96,12 @@ class VisionConfig:
       min_member_snr:   reject a part whose member trajectories move, in the median, less than
                         this many times their own frame-to-frame noise
                         (pipeline.member_motion_snr; 0 = off).
+      min_depth_readable: reject a part whose trajectories, in the median, have a 3-D reading in
+                        less than this fraction of the frames between their first and last one
+                        (pipeline.depth_readable; the lift refuses a depth edge under the KLT
+                        window): features on occlusion boundaries — background corners at a thin
+                        part's outline, or that thin part's own outline, left to the depth
+                        tracker (so only with depth_bodies on; 0 = off).
       max_residual:     clusters whose median per-frame rigid-fit RMS exceeds it (m) are non-rigid
                         (the hand/arm) and rejected.
       min_attached_ratio, hand_radius (m), hand_rotation (rad): hand/arm rejection rules, see
@@ -187,6 +193,7 @@ class VisionConfig:
     reject_rigid: bool = True
     min_motion_snr: float = 10.0
     min_member_snr: float = 15.0
+    min_depth_readable: float = 0.6
     min_motion: float = 0.02
     min_rotation: float = 0.05
     max_residual: float = 0.012

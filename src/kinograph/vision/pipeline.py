@@ -820,6 +820,7 @@ def analyse(traj: Trajectories, config: VisionConfig = VisionConfig(), timestamp
         (cfg.entry_exit_speed > 0, _entering_arms),
         (cfg.split_articulated, _sub_bodies),
         (cfg.reject_rigid or cfg.min_motion_snr > 0 or cfg.min_member_snr > 0, _static_parts),
+        (cfg.min_depth_readable > 0 and cfg.depth_bodies, _boundary_parts),
         (cfg.line_width > 0, _unobservable_rotations),
         (cfg.latent_chains, _latent_chains),
     ):
@@ -1010,6 +1011,44 @@ def _static_parts(parts: list[Part], r: _Rules) -> list[Part]:
             r.reject(p, "static: rigid is its best model relative to the static scene", **info)
         else:
             keep.append(p)
+    return keep
+
+
+def depth_readable(traj: Trajectories, members: np.ndarray) -> float:
+    """The median over ``members`` (trajectory ids) of the fraction of the frames between a
+    trajectory's first and last 3-D observation in which it has one. KLT follows a feature in the
+    image without a gap, so a missing frame is one where the lift refused its depth (a depth edge
+    under its window, or no reading): near 1 for a surface point, low for a corner where a thin
+    part's outline crosses the background behind it."""
+    members = np.asarray(members)
+    if len(members) == 0:
+        return float("nan")
+    rows = np.isin(traj.track, members)
+    tr, fr = traj.track[rows], traj.frame[rows]
+    first = np.full(traj.n_tracks, np.iinfo(np.int64).max)
+    last = np.full(traj.n_tracks, -1)
+    np.minimum.at(first, tr, fr)
+    np.maximum.at(last, tr, fr)
+    n = np.bincount(tr, minlength=traj.n_tracks)
+    span = last[members] - first[members] + 1
+    return float(np.median(n[members] / np.maximum(span, 1)))
+
+
+def _boundary_parts(parts: list[Part], r: _Rules) -> list[Part]:
+    """A part whose features mostly lose their depth while KLT still follows them sits on
+    occlusion boundaries, not on a surface: corners of the wall where a bicycle's thin frame passes
+    in front of it (seed 0's bicycle_04: 0.40, against 0.94–1.00 for every part of the preset's
+    seed 0 that is not a bicycle's), or the outline of a thin part itself — which the depth
+    tracker sees as a surface of its own, so the rule runs only with ``depth_bodies`` on."""
+    keep = []
+    for p in parts:
+        if p.source == "features" and p.cluster >= 0:
+            d = depth_readable(r.traj, np.flatnonzero(r.labels == p.cluster))
+            if d < r.cfg.min_depth_readable:
+                r.reject(p, "occlusion boundary: its features' depth is unreadable in most frames they are tracked",
+                         motion_m=p.motion, rotation_rad=p.rotation, depth_readable=d)
+                continue
+        keep.append(p)
     return keep
 
 
