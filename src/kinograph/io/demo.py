@@ -681,19 +681,9 @@ class Demo:
         if img.dtype == np.uint16 and self._rgb_shift is None:
             self._rgb_shift = colour_shift(img)
         rgb = _to_rgb8(img, rp, self._rgb_shift)
-        dp = self.path / "depth" / self._depth_files[i]
-        raw = cv2.imread(str(dp), cv2.IMREAD_UNCHANGED)
-        if raw is None:
-            raise InputError(f"{dp}: unreadable PNG")
-        if raw.ndim != 2 or raw.dtype != np.uint16:
-            raise InputError(f"{dp}: depth must be a 16-bit single-channel PNG (got {raw.dtype}, {raw.ndim}-D)")
-        for what, img, path in (("rgb", rgb, rp), ("depth", raw, dp)):
-            if img.shape[:2] != (cam.height, cam.width):
-                raise InputError(
-                    f"{path}: {what} is {img.shape[1]}x{img.shape[0]} but camera.json says {cam.width}x{cam.height}"
-                )
-        depth = raw.astype(np.float32) * np.float32(cam.depth_scale)
-        depth[raw == NO_READING_MAX] = 0.0  # (some recorders write 65535 for "no reading")
+        if rgb.shape[:2] != (cam.height, cam.width):
+            raise InputError(f"{rp}: rgb is {rgb.shape[1]}x{rgb.shape[0]} but camera.json says {cam.width}x{cam.height}")
+        depth = self.read_depth(i)
         mask = None
         if self.has_mask:
             mp = self.path / "mask" / self._mask_files[i]
@@ -704,6 +694,26 @@ class Demo:
                 raise InputError(f"{mp}: mask is {m.shape[1]}x{m.shape[0]} but camera.json says {cam.width}x{cam.height}")
             mask = m > 0 if m.ndim == 2 else (m[..., :3] > 0).any(axis=-1)
         return Frame(i, rgb, depth, mask, i / cam.fps)
+
+    def read_depth(self, i: int) -> np.ndarray:
+        """Depth image ``i`` alone (H, W) float32 metres, 0 = no reading — without decoding the
+        colour image (the depth tracker reads every frame's depth a second time)."""
+        import cv2
+
+        if not 0 <= i < self.n_frames:
+            raise IndexError(f"frame {i} out of range 0..{self.n_frames - 1}")
+        cam = self.camera
+        dp = self.path / "depth" / self._depth_files[i]
+        raw = cv2.imread(str(dp), cv2.IMREAD_UNCHANGED)
+        if raw is None:
+            raise InputError(f"{dp}: unreadable PNG")
+        if raw.ndim != 2 or raw.dtype != np.uint16:
+            raise InputError(f"{dp}: depth must be a 16-bit single-channel PNG (got {raw.dtype}, {raw.ndim}-D)")
+        if raw.shape != (cam.height, cam.width):
+            raise InputError(f"{dp}: depth is {raw.shape[1]}x{raw.shape[0]} but camera.json says {cam.width}x{cam.height}")
+        depth = raw.astype(np.float32) * np.float32(cam.depth_scale)
+        depth[raw == NO_READING_MAX] = 0.0  # (some recorders write 65535 for "no reading")
+        return depth
 
     def frames(self, start: int = 0, stop: int | None = None, step: int = 1) -> Iterator[Frame]:
         """Stream frames from disk one at a time."""

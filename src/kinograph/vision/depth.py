@@ -168,37 +168,22 @@ def resolved_step(config: DepthConfig, width: int) -> int:
 
 def load_depth(demo, step: int = 4, progress: Callable | None = None) -> np.ndarray:
     """All depth images at stride ``step`` (pixels (step//2 + step·j, step//2 + step·i)):
-    (T, h, w) float32 metres, 0 = no reading. Reads only the depth PNGs when the demo's file
-    list is available (much faster than decoding colour too), else streams ``demo.frames()``."""
-    import cv2
-
+    (T, h, w) float32 metres, 0 = no reading. Reads only the depth PNGs where the demo can
+    (:meth:`kinograph.io.demo.Demo.read_depth`), else streams ``demo.frames()``."""
     o = step // 2
     T = demo.n_frames
-    files = getattr(demo, "_depth_files", None)
-    path = getattr(demo, "path", None)
-    scale = float(getattr(demo.camera, "depth_scale", 0.001))
+    read = getattr(demo, "read_depth", None)
+    images = (read(i) for i in range(T)) if read is not None else (f.depth for f in demo.frames())
     out = None
-    if files is not None and path is not None and len(files) == T:
-        for i, name in enumerate(files):
-            raw = cv2.imread(str(path / "depth" / name), cv2.IMREAD_UNCHANGED)
-            if raw is None or raw.ndim != 2:
-                out = None
-                break
-            raw = raw[o::step, o::step]
-            if out is None:
-                out = np.zeros((T,) + raw.shape, np.float32)
-            d = raw.astype(np.float32) * np.float32(scale)
-            d[raw == 65535] = 0.0
-            out[i] = d
-            if progress is not None and i % 20 == 0:
-                progress(i, T)
+    for i, d in enumerate(images):
+        d = np.asarray(d, np.float32)[o::step, o::step]
+        if out is None:
+            out = np.zeros((T,) + d.shape, np.float32)
+        out[i] = d
+        if progress is not None and i % 20 == 0:
+            progress(i, T)
     if out is None:
-        frames = []
-        for i, fr in enumerate(demo.frames()):
-            frames.append(np.asarray(fr.depth, np.float32)[o::step, o::step])
-            if progress is not None and i % 20 == 0:
-                progress(i, T)
-        out = np.stack(frames)
+        return np.zeros((0, 0, 0), np.float32)
     out[~np.isfinite(out)] = 0.0
     return out
 
