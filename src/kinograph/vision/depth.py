@@ -170,13 +170,12 @@ def load_depth(demo, step: int = 4, progress: Callable | None = None) -> np.ndar
     """All depth images at stride ``step`` (pixels (step//2 + step·j, step//2 + step·i)):
     (T, h, w) float32 metres, 0 = no reading. Reads only the depth PNGs where the demo can
     (:meth:`kinograph.io.demo.Demo.read_depth`), else streams ``demo.frames()``."""
-    o = step // 2
     T = demo.n_frames
     read = getattr(demo, "read_depth", None)
     images = (read(i) for i in range(T)) if read is not None else (f.depth for f in demo.frames())
     out = None
     for i, d in enumerate(images):
-        d = np.asarray(d, np.float32)[o::step, o::step]
+        d = subsample(d, step)
         if out is None:
             out = np.zeros((T,) + d.shape, np.float32)
         out[i] = d
@@ -199,6 +198,18 @@ def _quant(z, cfg: DepthConfig):
     return cfg.quant0 + cfg.quant2 * np.asarray(z, dtype=float) ** 2
 
 
+def _tau(z, cfg: DepthConfig):
+    """The depth difference (m) beyond which a reading at depth z differs from another."""
+    return np.maximum(cfg.change_min, cfg.change_k * _quant(z, cfg))
+
+
+def subsample(depth: np.ndarray, step: int) -> np.ndarray:
+    """The reduced-resolution image: pixels (step//2 + step·j, step//2 + step·i) of ``depth``
+    (the grid :func:`_grid` and :meth:`_Frames.pixels` use)."""
+    o = step // 2
+    return np.asarray(depth, np.float32)[o::step, o::step]
+
+
 # ------------------------------------------------------------------------------------------------
 # seeds and regions
 
@@ -206,19 +217,18 @@ def _quant(z, cfg: DepthConfig):
 def _reference(Z: np.ndarray, n: int) -> np.ndarray:
     head = Z[: max(1, n)].astype(float)
     head[head <= 0] = np.nan
-    with np.errstate(all="ignore"):
-        import warnings
+    import warnings
 
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            ref = np.nanmedian(head, axis=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN pixels
+        ref = np.nanmedian(head, axis=0)
     ref[~np.isfinite(ref)] = 0.0
     return ref
 
 
 def _seeds(Z: np.ndarray, ref: np.ndarray, cfg: DepthConfig):
     """Seed mask (h, w) and onset frame (first frame of a persistent 'farther' run, -1 if none)."""
-    tau = np.maximum(cfg.change_min, cfg.change_k * _quant(ref, cfg))
+    tau = _tau(ref, cfg)
     ok = ref > 0
     state = np.zeros(ref.shape, bool)
     run = np.zeros(ref.shape, np.int32)
@@ -301,11 +311,9 @@ def _components(mask: np.ndarray, E: dict) -> np.ndarray:
     return np.where(mask, lab, -1)
 
 
-def _known_pixels(known, camera, step: int, ref: np.ndarray, cfg: DepthConfig):
+def _known_pixels(known, F: "_Frames", ref: np.ndarray, cfg: DepthConfig):
     """Per known set: (rows, cols) of its points that project onto reduced pixels whose
     reference depth agrees with them."""
-    h, w = ref.shape
-    o = step // 2
     out = []
     for P in known or []:
         P = np.asarray(P, float).reshape(-1, 3)
@@ -313,10 +321,7 @@ def _known_pixels(known, camera, step: int, ref: np.ndarray, cfg: DepthConfig):
         if len(P) == 0:
             out.append((np.zeros(0, int), np.zeros(0, int)))
             continue
-        uv = camera.project(P)
-        j = np.rint((uv[:, 0] - o) / step).astype(int)
-        i = np.rint((uv[:, 1] - o) / step).astype(int)
-        ins = (i >= 0) & (i < h) & (j >= 0) & (j < w)
+        i, j, ins = F.pixels(P)
         i, j, z = i[ins], j[ins], P[ins, 2]
         zr = ref[i, j]
         agree = (zr > 0) & (np.abs(zr - z) < np.maximum(0.03, 4 * _quant(z, cfg)))
@@ -376,7 +381,7 @@ class _Frames:
 
         z = self.Z[t]
         ref = self.ref
-        tau = np.maximum(cfg.change_min, cfg.change_k * _quant(ref, cfg))
+        tau = _tau(ref, cfg)
         nearer = (z > 0) & ((ref <= 0) | (ref - z > tau))
         i, j, ok = self.pixels(X)
         sil = np.zeros(z.shape, np.uint8)
@@ -393,17 +398,9 @@ class _Frames:
 
     def lookup(self, t: int, X: np.ndarray) -> np.ndarray:
         """Observed depth at the reduced pixel each point projects to (0 = none / outside)."""
-        h, w = self.Z.shape[1:]
-        o = self.step // 2
-        with np.errstate(divide="ignore", invalid="ignore"):
-            z = np.where(X[:, 2] > 1e-6, X[:, 2], np.nan)
-            u = self.cam.fx * X[:, 0] / z + self.cam.cx
-            v = self.cam.fy * X[:, 1] / z + self.cam.cy
-        j = np.rint((u - o) / self.step)
-        i = np.rint((v - o) / self.step)
-        ok = np.isfinite(j) & np.isfinite(i) & (i >= 0) & (i < h) & (j >= 0) & (j < w)
+        i, j, ok = self.pixels(X)
         out = np.zeros(len(X))
-        out[ok] = self.Z[t][i[ok].astype(int), j[ok].astype(int)]
+        out[ok] = self.Z[t][i[ok], j[ok]]
         return out
 
 
@@ -438,15 +435,6 @@ def _boundary(reg: np.ndarray, ref: np.ndarray) -> np.ndarray:
     outside = ((~reg) & (ref > 0)).astype(np.uint8)
     near = cv2.dilate(outside, np.ones((5, 5), np.uint8)) > 0
     return reg & near
-
-
-def _rodrigues(r: np.ndarray) -> np.ndarray:
-    a = float(np.linalg.norm(r))
-    if a < 1e-12:
-        return np.eye(3)
-    k = r / a
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + np.sin(a) * K + (1.0 - np.cos(a)) * (K @ K)
 
 
 def _gn_step(X, Y, N, B, w):
@@ -489,6 +477,12 @@ def _gn_step(X, Y, N, B, w):
     return xi[:3], xi[3:]
 
 
+def _unoccluded(F: _Frames, f: int, X: np.ndarray, cfg: DepthConfig) -> np.ndarray:
+    """Per point X (frame f): False where the depth image sees something nearer in front of it."""
+    zobs = F.lookup(f, X)
+    return ~((zobs > 0) & (zobs < X[:, 2] - _tau(X[:, 2], cfg)))
+
+
 def _track(M: np.ndarray, F: _Frames, cfg: DepthConfig, Nm=None, Bm=None, progress=None, init=None):
     """Model-to-frame ICP of model points M (frame 0) in every frame. Returns R (T,3,3), t (T,3)
     with x_t = R x + t, valid (T,), rms (T,)."""
@@ -519,7 +513,7 @@ def _track(M: np.ndarray, F: _Frames, cfg: DepthConfig, Nm=None, Bm=None, progre
             cm = M.mean(0)
             c_last, c_prev = R @ cm + t, R0_ @ cm + t0_
             w = se3.quat_to_rotvec(se3.matrix_to_quat(R @ R0_.T)) * ((f - last_ok) / span)
-            dRp = _rodrigues(w)
+            dRp = se3.quat_to_matrix(se3.rotvec_to_quat(w))
             Rp = dRp @ R
             tp = c_last + (c_last - c_prev) * ((f - last_ok) / span) - Rp @ cm
         else:
@@ -534,10 +528,7 @@ def _track(M: np.ndarray, F: _Frames, cfg: DepthConfig, Nm=None, Bm=None, progre
         arm = np.append(arm, False)  # index len(P_all) = no neighbour
         res = None
         # occlusion (something nearer in front of the predicted point) is decided once per frame
-        X = M @ Ri.T + ti
-        zobs = F.lookup(f, X)
-        tau = np.maximum(cfg.change_min, cfg.change_k * _quant(X[:, 2], cfg))
-        use = ~((zobs > 0) & (zobs < X[:, 2] - tau))
+        use = _unoccluded(F, f, M @ Ri.T + ti, cfg)
         if use.sum() < cfg.min_inliers:
             continue
         Mu, qu, Nu, Bu = M[use], q[use], Nm[use], Bm[use]
@@ -555,7 +546,7 @@ def _track(M: np.ndarray, F: _Frames, cfg: DepthConfig, Nm=None, Bm=None, progre
             wgt = np.where(r <= hs, 1.0, hs / np.maximum(r, 1e-12))
             c0 = src.mean(0)  # rotate about the centroid: well-conditioned normal equations
             om, vv = _gn_step(src - c0, dst - c0, Nu[ok] @ Ri.T, Bu[ok], wgt)
-            dRm = _rodrigues(om)
+            dRm = se3.quat_to_matrix(se3.rotvec_to_quat(om))
             Ri, ti = dRm @ Ri, dRm @ (ti - c0) + c0 + vv
             res = True
             if np.linalg.norm(om) * radius + np.linalg.norm(vv) < conv:
@@ -564,9 +555,7 @@ def _track(M: np.ndarray, F: _Frames, cfg: DepthConfig, Nm=None, Bm=None, progre
             continue
         # final inlier statistics at the last gate
         X = M @ Ri.T + ti
-        zobs = F.lookup(f, X)
-        tau = np.maximum(cfg.change_min, cfg.change_k * _quant(X[:, 2], cfg))
-        use = ~((zobs > 0) & (zobs < X[:, 2] - tau))
+        use = _unoccluded(F, f, X, cfg)
         n_use = int(use.sum())
         if n_use < cfg.min_inliers:
             continue
@@ -605,7 +594,7 @@ def _violations(M, R, t, valid, F: _Frames, cfg: DepthConfig):
     for f in np.flatnonzero(valid):
         X = M @ R[f].T + t[f]
         moved = np.linalg.norm(X - M, axis=1)
-        tau = np.maximum(cfg.change_min, cfg.change_k * _quant(X[:, 2], cfg))
+        tau = _tau(X[:, 2], cfg)
         m = moved > tau
         if not m.any():
             continue
@@ -658,7 +647,7 @@ def depth_bodies(demo, known: list[np.ndarray] | None = None, config: DepthConfi
     lab = np.where(ref > 0, _components(grown, E), -1)
     F = _Frames(Z, cam, cfg.step)
     F.ref = ref
-    kp = _known_pixels(known, cam, cfg.step, ref, cfg)
+    kp = _known_pixels(known, F, ref, cfg)
     rng = np.random.default_rng(cfg.seed)
 
     # candidate regions: components with seeds, largest first
