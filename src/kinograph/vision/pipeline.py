@@ -901,17 +901,24 @@ def _chain_of(p: Part, r: "_Rules"):
     return latent_chain(p.track, r.up, cfg)
 
 
+def _track_extent(tr: PoseTrack) -> tuple[float, float]:
+    """95th percentile of a track's displacement (m) and rotation (rad) from its first valid pose
+    (0, 0 when it has none) — :func:`_extent` for a PoseTrack."""
+    v = tr.valid
+    if not v.any():
+        return 0.0, 0.0
+    d = np.linalg.norm(tr.positions[v] - tr.positions[v][0], axis=1)
+    a = se3.quat_angle(tr.orientations[v], tr.orientations[v][:1])
+    return float(np.percentile(d, 95)), float(np.percentile(a, 95))
+
+
 def latent_links(p: Part, chain) -> list[Part]:
     """The links of ``chain`` between the static scene and ``p`` (its tracked body) as parts:
     their pose tracks, no features (cluster ``-1000 - k``), ``latent_of`` = p's name."""
     out = []
     for k, tr in enumerate(chain.links[:-1]):
-        v = tr.valid
-        d = np.linalg.norm(tr.positions[v] - tr.positions[v][0], axis=1)
-        a = se3.quat_angle(tr.orientations[v], tr.orientations[v][:1])
         out.append(Part(f"{p.name}~{k + 1}", -1000 - 10 * max(p.cluster, 0) - k, replace(tr, name=f"{p.name}~{k + 1}"),
-                        0, int(v.sum()), p.rms, float(np.percentile(d, 95)), float(np.percentile(a, 95)),
-                        latent_of=p.name, source="latent"))
+                        0, int(tr.valid.sum()), p.rms, *_track_extent(tr), latent_of=p.name, source="latent"))
     return out
 
 
@@ -1174,11 +1181,9 @@ def depth_part(body, k: int) -> Part:
     no feature trajectories)."""
     tr = _clean_track(body.track, f"depth{k + 1}")
     v = tr.valid
-    d = np.linalg.norm(tr.positions[v] - tr.positions[v][0], axis=1)
-    a = se3.quat_angle(tr.orientations[v], tr.orientations[v][:1])
     rms = float(np.nanmedian(body.rms[v])) if v.any() else float("nan")
-    return Part(f"depth{k + 1}", -2000 - k, tr, 0, int(v.sum()), rms, float(np.percentile(d, 95)) if len(d) else 0.0,
-                float(np.percentile(a, 95)) if len(a) else 0.0, np.asarray(body.points, float), source="depth")
+    return Part(f"depth{k + 1}", -2000 - k, tr, 0, int(v.sum()), rms, *_track_extent(tr),
+                np.asarray(body.points, float), source="depth")
 
 
 def _points_at(p: Part, t: int) -> np.ndarray:
@@ -1212,6 +1217,13 @@ def moving_mask(track: PoseTrack) -> np.ndarray:
     for a, b in motion_phases(track):
         m[a:b] = True
     return m
+
+
+def moving_coverage(part: PoseTrack, body: PoseTrack) -> float:
+    """The fraction of ``body``'s moving frames (:func:`moving_mask`) in which ``part`` is seen
+    (1 when the body never moves)."""
+    mv = moving_mask(body)
+    return float(np.mean(part.valid[mv])) if mv.any() else 1.0
 
 
 def moves_alike(a: PoseTrack, b: PoseTrack, tol: float = 0.03, tol_rot: float = 0.14, min_common: int = 10) -> bool:
@@ -1276,11 +1288,10 @@ def add_depth_parts(parts: list[Part], bodies: list, r: "_Rules", n_active: int)
                         "tracked poorly)", joint_error_m=err, **info)
     out = list(parts)
     for b in list(cands):
-        mv = moving_mask(b.track)
         for q in [q for q in out if q.source == "features"]:
             if surface_overlap(q, b) < 0.5 and not moves_alike(b.track, q.track):
                 continue
-            cover = float(np.mean(q.track.valid[mv])) if mv.any() else 1.0
+            cover = moving_coverage(q.track, b.track)
             if cover >= 0.8:
                 r.reject(b, f"depth body: the surface of {q.name}, which features track through its motion",
                          coverage=cover)
@@ -1309,8 +1320,7 @@ def add_depth_parts(parts: list[Part], bodies: list, r: "_Rules", n_active: int)
     for L in [p for p in out if p.source == "latent"]:
         for q in [q for q in out if q.source == "features" and q.name not in drop]:
             if moves_alike(q.track, L.track):
-                mv = moving_mask(L.track)
-                cover = float(np.mean(q.track.valid[mv])) if mv.any() else 1.0
+                cover = moving_coverage(q.track, L.track)
                 if cover >= 0.8:
                     drop.add(L.name)
                 else:
@@ -1329,14 +1339,14 @@ def perceive(demo, config: VisionConfig = VisionConfig(), progress: Callable[[in
     """
     T = demo.n_frames if stop is None else min(stop, demo.n_frames)
     kept_depth: list[np.ndarray] = []  # the depth images at the depth tracker's stride, kept while streaming
-    from kinograph.vision.depth import resolved_step
+    from kinograph.vision.depth import resolved_step, subsample
 
     step = resolved_step(config.depth, int(demo.camera.width))
 
     def keeping(frames):
         for f in frames:
             if config.depth_bodies:
-                kept_depth.append(np.asarray(f.depth, np.float32)[step // 2::step, step // 2::step].copy())
+                kept_depth.append(subsample(f.depth, step).copy())
             yield f
 
     traj, timings, stats = track_frames(keeping(demo.frames(stop=T)), demo.camera, config, progress, T)
@@ -1363,8 +1373,7 @@ def perceive(demo, config: VisionConfig = VisionConfig(), progress: Callable[[in
         bodies = depth_bodies(demo, config=config.depth, depth=np.stack(kept_depth))
         timings["depth"] = time.perf_counter() - t
         t = time.perf_counter()
-        ctx = _Rules(traj, clus.labels, base, config, np.random.default_rng(config.seed), ts, rejected, up,
-                     {p.cluster for p in parts if p.chain_phases})
+        ctx = _Rules(traj, clus.labels, base, config, np.random.default_rng(config.seed), ts, rejected, up)
         parts = _renamed(add_depth_parts(parts, bodies, ctx, active_frames(traj)))
         stats["depth_bodies"] = len(bodies)
         timings["depth_select"] = time.perf_counter() - t
