@@ -219,10 +219,12 @@ def latent_chain(track: PoseTrack, up: np.ndarray | None = None, config: ChainCo
     if not np.isfinite(noise):
         return None
     fitted = []
-    edges = [0] + [(spans[i][1] + spans[i + 1][0]) // 2 for i in range(len(spans) - 1)] + [len(track)]
+    n = len(track)
+    # each phase owns the frames from the middle of the rest before it to the middle of the rest after
+    cuts = [0] + [(spans[i][1] + spans[i + 1][0]) // 2 for i in range(len(spans) - 1)] + [n]
     for i, (a, b) in enumerate(spans):
         # fitted over the motion and a few rest frames each side (the ends of its range)
-        ph = _fit_phase(track, a, b, max(edges[i], a - 3), min(edges[i + 1], b + 3), config, noise)
+        ph = _fit_phase(track, a, b, max(cuts[i], a - 3), min(cuts[i + 1], b + 3), config, noise)
         if ph is None:
             return None
         fitted.append(ph)
@@ -242,12 +244,10 @@ def latent_chain(track: PoseTrack, up: np.ndarray | None = None, config: ChainCo
             owner.append(len(joints) - 1)
     if len(joints) < 2:
         return None
-    # world-frame motion of each phase, W_i(t) = T(t) T(rest before)^-1, over the frames it owns
-    # (from the middle of the rest before it to the middle of the rest after), frozen after
-    n = len(track)
+    # world-frame motion of each phase, W_i(t) = T(t) T(rest before)^-1, over the frames it owns,
+    # frozen after
     P, Q = track.positions, track.orientations
     first = int(np.flatnonzero(track.valid)[0])
-    cuts = [0] + [(fitted[i].stop + fitted[i + 1].start) // 2 for i in range(len(fitted) - 1)] + [n]
     frames = np.arange(n)
     motions = []  # per phase: (n,3),(n,4) world-frame motion at every frame (identity before)
     for i, ph in enumerate(fitted):
@@ -270,14 +270,14 @@ def latent_chain(track: PoseTrack, up: np.ndarray | None = None, config: ChainCo
     base_p = np.broadcast_to(P[first], (n, 3)).copy()
     base_q = np.broadcast_to(Q[first], (n, 4)).copy()
     links = []
-    for k in range(1, len(order) + 1):
+    for k in range(1, len(order)):
         prefix = set(order[:k])
         lp, lq = base_p.copy(), base_q.copy()
-        for i, ph in enumerate(fitted):  # time order: later motions act on the result of earlier ones
+        for i in range(len(fitted)):  # time order: later motions act on the result of earlier ones
             if owner[i] in prefix:
                 lp, lq = se3.compose(motions[i][0], motions[i][1], lp, lq)
-        if k == len(order):
-            lp, lq = P.copy(), Q.copy()  # the body itself, as tracked
-        links.append(PoseTrack(lp, se3.canonical_quat(lq), track.timestamps, track.valid.copy(),
-                               f"{track.name}~{k}" if k < len(order) else track.name, track.frame))
+        links.append(PoseTrack(lp, se3.canonical_quat(lq), track.timestamps, track.valid.copy(), f"{track.name}~{k}",
+                               track.frame))
+    links.append(PoseTrack(P.copy(), se3.canonical_quat(Q.copy()), track.timestamps, track.valid.copy(), track.name,
+                           track.frame))  # the body itself, as tracked
     return LatentChain(tuple(joints), tuple(tuple(r) for r in runs), tuple(order), tuple(links))
