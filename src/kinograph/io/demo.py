@@ -681,8 +681,7 @@ class Demo:
         if img.dtype == np.uint16 and self._rgb_shift is None:
             self._rgb_shift = colour_shift(img)
         rgb = _to_rgb8(img, rp, self._rgb_shift)
-        if rgb.shape[:2] != (cam.height, cam.width):
-            raise InputError(f"{rp}: rgb is {rgb.shape[1]}x{rgb.shape[0]} but camera.json says {cam.width}x{cam.height}")
+        self._check_size(rp, "rgb", rgb)
         depth = self.read_depth(i)
         mask = None
         if self.has_mask:
@@ -690,10 +689,14 @@ class Demo:
             m = cv2.imread(str(mp), cv2.IMREAD_UNCHANGED)  # (GRAYSCALE divides 16-bit values by 256: 0/1 -> 0)
             if m is None:
                 raise InputError(f"{mp}: unreadable PNG")
-            if m.shape[:2] != (cam.height, cam.width):
-                raise InputError(f"{mp}: mask is {m.shape[1]}x{m.shape[0]} but camera.json says {cam.width}x{cam.height}")
+            self._check_size(mp, "mask", m)
             mask = m > 0 if m.ndim == 2 else (m[..., :3] > 0).any(axis=-1)
         return Frame(i, rgb, depth, mask, i / cam.fps)
+
+    def _check_size(self, path: Path, what: str, img: np.ndarray) -> None:
+        cam = self.camera
+        if img.shape[:2] != (cam.height, cam.width):
+            raise InputError(f"{path}: {what} is {img.shape[1]}x{img.shape[0]} but camera.json says {cam.width}x{cam.height}")
 
     def read_depth(self, i: int) -> np.ndarray:
         """Depth image ``i`` alone (H, W) float32 metres, 0 = no reading — without decoding the
@@ -709,8 +712,7 @@ class Demo:
             raise InputError(f"{dp}: unreadable PNG")
         if raw.ndim != 2 or raw.dtype != np.uint16:
             raise InputError(f"{dp}: depth must be a 16-bit single-channel PNG (got {raw.dtype}, {raw.ndim}-D)")
-        if raw.shape != (cam.height, cam.width):
-            raise InputError(f"{dp}: depth is {raw.shape[1]}x{raw.shape[0]} but camera.json says {cam.width}x{cam.height}")
+        self._check_size(dp, "depth", raw)
         depth = raw.astype(np.float32) * np.float32(cam.depth_scale)
         depth[raw == NO_READING_MAX] = 0.0  # (some recorders write 65535 for "no reading")
         return depth
