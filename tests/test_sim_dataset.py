@@ -46,6 +46,36 @@ def test_mini_dataset_parallel_equals_serial(tmp_path):
             assert (tmp_path / "a" / d["name"] / sub).read_bytes() == (tmp_path / "b" / d["name"] / sub).read_bytes()
 
 
+def test_reused_demos_equal_rendered_ones(tmp_path, monkeypatch):
+    """A demo an already rendered dataset holds (same name, object, seed, settings) is copied, not
+    rendered: the result is byte-identical, and only the demos it lacks are rendered."""
+    import shutil
+
+    import kinograph.sim.dataset as ds
+
+    kw = dict(seed=4, frames=3, width=64, height=48)
+    build_dataset("mini", tmp_path / "a", **kw)
+    part = tmp_path / "part"
+    shutil.copytree(tmp_path / "a", part)
+    index = json.loads((part / "index.json").read_text())
+    gone = index["demos"].pop(0)["name"]  # the reused dataset lacks one demo
+    shutil.rmtree(part / gone)
+    (part / "index.json").write_text(json.dumps(index))
+    rendered = []
+    run = ds._run
+    monkeypatch.setattr(ds, "_run", lambda job, root: rendered.append(job.name) or run(job, root))
+    b = build_dataset("mini", tmp_path / "b", reuse=[part, tmp_path / "missing"], **kw)
+    assert rendered == [gone]
+    assert (tmp_path / "a" / "index.json").read_bytes() == (tmp_path / "b" / "index.json").read_bytes()
+    for d in b["demos"]:
+        for sub in ("rgb/000002.png", "depth/000001.png", "groundtruth.json", "captions.txt"):
+            assert (tmp_path / "a" / d["name"] / sub).read_bytes() == (tmp_path / "b" / d["name"] / sub).read_bytes()
+    # other render settings: nothing is reused
+    rendered.clear()
+    build_dataset("mini", tmp_path / "c", reuse=[tmp_path / "a"], **{**kw, "frames": 4})
+    assert len(rendered) == len(PRESETS["mini"])
+
+
 def test_a_failing_pool_block_does_not_finish_the_queue():
     """Leaving a process_pool block by an exception (an error, Ctrl-C, SIGTERM) cancels the queued
     jobs and stops the running ones: without it, the queue of 30-s jobs would run to its end."""

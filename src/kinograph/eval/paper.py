@@ -754,7 +754,7 @@ def ensure_dataset(preset: str, data: str | os.PathLike | None, seed: int, frame
                    workers: int, progress: Callable[[dict], None] | None = None) -> tuple[Path, float, bool]:
     """The dataset directory to evaluate: ``data`` if given (must exist), else a cached rendering of
     ``preset`` (rendered now if absent). Returns (path, seconds spent rendering, rendered?)."""
-    from kinograph.sim.dataset import build_dataset, jobs_for
+    from kinograph.sim.dataset import PRESETS, build_dataset, jobs_for
 
     jobs_for(preset, seed)  # validates the preset name
     if data is not None:
@@ -766,8 +766,9 @@ def ensure_dataset(preset: str, data: str | os.PathLike | None, seed: int, frame
     if (cache / "index.json").is_file():
         return cache, 0.0, False
     t = time.perf_counter()
+    others = [default_cache_dir(p, seed, frames, width, height) for p in PRESETS if p != preset]
     build_dataset(preset, cache, seed=seed, workers=workers, force=True, frames=frames, width=width, height=height,
-                  progress=progress)
+                  progress=progress, reuse=[o for o in others if (o / "index.json").is_file()])
     return cache, time.perf_counter() - t, True
 
 

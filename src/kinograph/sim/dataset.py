@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -120,13 +121,45 @@ def _run(job: Job, root: str) -> dict:
                         "frame_ms_median": 1000 * float(np.median(res.frame_s)), "seconds": res.total_s}}
 
 
+def _rendered(reuse: Sequence[str | os.PathLike], frames: int | None, width: int, height: int,
+              fps: float) -> dict[tuple[str, str, int], tuple[Path, dict]]:
+    """The demos of already rendered datasets (their index.json) at these render settings, by
+    (name, object, seed): rendering is deterministic, so the same job gives the same demo."""
+    out: dict[tuple[str, str, int], tuple[Path, dict]] = {}
+    for root in reuse:
+        try:
+            index = json.loads((Path(root) / "index.json").read_text())
+        except (OSError, ValueError):
+            continue
+        if (index.get("frames"), index.get("width"), index.get("height"), index.get("fps")) != (frames, width, height, fps):
+            continue
+        for r in index.get("demos", []):
+            d = Path(root) / str(r.get("name", ""))
+            if (d / "groundtruth.json").is_file():
+                out.setdefault((r["name"], r["object"], int(r["seed"])), (d, r))
+    return out
+
+
+def _copy_demo(src: Path, dst: Path) -> None:
+    """``src`` copied to ``dst`` as hard links where the file system allows (else copied)."""
+    def link(a: str, b: str) -> None:
+        try:
+            os.link(a, b)
+        except OSError:
+            shutil.copy2(a, b)
+
+    shutil.copytree(src, dst, copy_function=link)
+
+
 def build_dataset(preset: str, out: str | os.PathLike, seed: int = 0, workers: int = 1, force: bool = False,
                   frames: int | None = None, width: int = 640, height: int = 480, fps: float = 30.0,
-                  progress: Callable[[dict], None] | None = None) -> dict:
+                  progress: Callable[[dict], None] | None = None, reuse: Sequence[str | os.PathLike] = ()) -> dict:
     """Render every demo of ``preset`` into ``out/<object>_<k>/`` plus ``out/index.json``.
 
     Deterministic for a seed (each demo's seed derives from (seed, object, k)). The whole dataset
-    is written to a temporary directory and moved into place at the end.
+    is written to a temporary directory and moved into place at the end. ``reuse``: datasets
+    already rendered (e.g. ``objects-quick``, the first demos of ``objects-test``); a demo they
+    hold with the same name, object, seed and render settings is copied, not rendered again.
     """
     jobs = jobs_for(preset, seed, frames, width, height, fps)
     check_installed(preset)
@@ -134,7 +167,16 @@ def build_dataset(preset: str, out: str | os.PathLike, seed: int = 0, workers: i
         raise InputError(f"--workers must be at least 1, got {workers}")
     t0 = time.perf_counter()
     rows: list[dict] = []
+    done = _rendered(reuse, frames, width, height, fps)
     with output_dir(out, force=force) as tmp:
+        for j in [j for j in jobs if (j.name, j.object, j.seed) in done]:
+            src, row = done[(j.name, j.object, j.seed)]
+            _copy_demo(src, Path(tmp) / j.name)
+            r = {**row, "_timing": {"render_ms_median": 0.0, "frame_ms_median": 0.0, "seconds": 0.0, "reused": str(src)}}
+            rows.append(r)
+            if progress:
+                progress(r)
+        jobs = [j for j in jobs if (j.name, j.object, j.seed) not in done]
         if workers == 1:
             for j in jobs:
                 r = _run(j, str(tmp))
