@@ -189,3 +189,33 @@ def test_objects_bench_one_demo(tmp_path):
                                    "seconds": 1.0, "workers": 1, "render_s": 0.0, "n_demos": 1}, "aggregate": agg, "demos": [r]})
     assert "random:chest" in md
     json.dumps(r)
+
+
+def test_lost_parts_are_attributed_to_the_rule_that_rejected_them():
+    """A true part vision did not report is put down to the rejected candidate that matches it
+    (the longest-seen one), or to "never proposed"; the rule is named without its particulars."""
+    from kinograph.eval.objects import NOT_PROPOSED, aggregate, lost_to, rule_of
+    from kinograph.types import PoseTrack
+    from kinograph.vision.pipeline import Rejected
+
+    assert rule_of("the surface of part2, tracked in depth, which sees more of its motion (40 % of it seen here)") == \
+        "the surface of another, tracked in depth, which sees more of its motion"
+    assert rule_of("depth body: follows candidate 3 loosely while it moves (hand)") == \
+        "depth body: follows another loosely while it moves"
+    n = 60
+    t = np.linspace(0.0, 1.2, n)
+    q = np.stack([np.zeros(n), np.sin(t / 2), np.zeros(n), np.cos(t / 2)], 1)
+    door = PoseTrack(np.tile([0.3, 0.0, 2.0], (n, 1)), q, None, np.ones(n, bool), "door")
+    far = PoseTrack(np.tile([0.3, 0.0, 2.0], (n, 1)) + [[0.0, 0.5, 0.0]] * np.linspace(0, 1, n)[:, None],
+                    np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)), None, np.ones(n, bool), "x")
+    short = PoseTrack(door.positions, door.orientations, None, np.arange(n) < 10, "s")
+    rejected = [Rejected(1, "short-lived", 9, 10, track=short), Rejected(2, "static: moves within its pose noise", 30, 60,
+                                                                          track=door),
+                Rejected(3, "no 1-DOF joint explains its motion (free body: hand/arm)", 20, 60, track=far),
+                Rejected(4, "few trajectories", 3, 0)]
+    assert lost_to("door", rejected, {"door": door}) == "static: moves within its pose noise"
+    assert lost_to("door", rejected[2:], {"door": door}) == NOT_PROPOSED
+    demos = [{"name": f"d{i}", "family": "f", "lost_to": {"door": "static"},
+              "timings": {k: 0.0 for k in ("vision", "language", "fit", "fusion")},
+              **{m: {"s_v": 0, "s_s": 0, "s_h": 0, "joints": []} for m in ("vision", "caption")}} for i in range(2)]
+    assert aggregate(demos)["total"]["lost_to"] == {"static": 2}

@@ -11,6 +11,8 @@ Per demo and mode (``vision``: no caption; ``caption``: hard grounder, GloVe, th
   the part's mean position; the range error |span - true span| / true span; and whether the part
   was lost for part of the motion (its learned q known in under 90 % of the frames in which the
   true joint is away from its start by more than 5 % of its travel).
+* per true part not found: the vision rule that rejected a candidate matching it
+  (:func:`lost_to`), or "never proposed" when no candidate matched it — where vision loses parts.
 
 Choices are made on the train split only; the test split is reported (docs/evaluation.md).
 """
@@ -20,7 +22,9 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import time
+from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -78,6 +82,26 @@ def joint_errors(estimated, truth_graph, mapping: dict[str, str], truth_parts) -
     return rows
 
 
+def rule_of(reason: str) -> str:
+    """A rejection reason without its particulars (the names of other candidates, percentages,
+    the explanation in brackets): the vision rule that applied."""
+    r = re.sub(r"\b(part|candidate )\d+\b", "another", reason)
+    r = re.sub(r"\s*\([^)]*\)", "", r)
+    return r.strip()
+
+
+NOT_PROPOSED = "never proposed (no candidate matches it)"
+
+
+def lost_to(truth: str, rejected, truth_parts, match: MatchConfig = MatchConfig()) -> str:
+    """Which rule lost the true part ``truth`` (one vision did not report): the rule of the rejected
+    candidate, among those whose track matches it as a found part would (:func:`map_parts`), that
+    was seen in the most frames, else :data:`NOT_PROPOSED`."""
+    hits = [r for r in rejected if r.track is not None and r.track.valid.sum() >= 2
+            and map_parts({"x": r.track}, {truth: truth_parts[truth]}, match).mapping]
+    return rule_of(max(hits, key=lambda r: r.frames_seen).reason) if hits else NOT_PROPOSED
+
+
 def evaluate_object_demo(path: str | os.PathLike, match: MatchConfig = MatchConfig()) -> dict[str, Any]:
     """Vision-only and captioned graphs of one demo, scored against its groundtruth.json."""
     from kinograph.eval.paper import check_demo
@@ -102,7 +126,9 @@ def evaluate_object_demo(path: str | os.PathLike, match: MatchConfig = MatchConf
     t["language"] = time.perf_counter() - t0
     out: dict[str, Any] = {"name": path.name, "path": str(path), "family": (gt.object or "").split(",")[0],
                            "object": gt.object, "n_frames": demo.n_frames, "n_truth": gt.n_parts,
-                           "n_vision": perception.n_parts, "caption_text": caption, "mapping": mapping}
+                           "n_vision": perception.n_parts, "caption_text": caption, "mapping": mapping,
+                           "lost_to": {t: lost_to(t, perception.rejected, gt.parts, match)
+                                       for t in gt.parts if t != WORLD and t not in set(mapping.values())}}
     t["fit"] = t["fusion"] = 0.0
     if perception.n_parts:
         tracks = perception.tracks()
@@ -194,6 +220,7 @@ def summarize(demos: list[dict[str, Any]]) -> dict[str, Any]:
             "range_rel_median": _q([j["range_rel"] for j in found], 50),
             "lost": _pct([j["lost"] for j in found if j["lost"] is not None]),
         }
+    res["lost_to"] = dict(Counter(r for d in ok for r in d.get("lost_to", {}).values()).most_common())
     res["timings_median"] = {k: _q([d["timings"][k] for d in ok], 50) for k in ("vision", "language", "fit", "fusion")} if ok else {}
     return res
 
@@ -246,6 +273,15 @@ def render_markdown(result: dict[str, Any]) -> str:
     lines.append("|" + "---|" * len(HEAD))
     for r in table_rows(agg):
         lines.append("| " + " | ".join(r) + " |")
+    lost = agg["total"].get("lost_to", {})
+    if lost:
+        n = sum(lost.values())
+        lines += ["", f"The {n} true parts vision did not report, by the rule that rejected a candidate matching them:", "",
+                  "| rule | true parts | families (parts) |", "|---|---|---|"]
+        for rule, k in lost.items():
+            fams = sorted(((s["lost_to"].get(rule, 0), f) for f, s in agg["families"].items() if s["lost_to"].get(rule)),
+                          reverse=True)
+            lines.append(f"| {rule} | {k} | " + ", ".join(f"{f} ({c})" for c, f in fams) + " |")
     if agg["total"]["failed"]:
         lines.append("")
         lines.append(f"{agg['total']['failed']} demo(s) failed: " + "; ".join(

@@ -81,7 +81,9 @@ class Rejected:
     messages call it ("candidate 1", numbered in the order rejected); other: the cluster id of the
     candidate the reason refers to, written ``{other}`` in ``reason`` until :func:`named_rejections`
     replaces it with that candidate's name as the user sees it (``part1``, ``candidate 2``);
-    source: features or depth (a body tracked in the depth images), as :attr:`Part.source`."""
+    source: features or depth (a body tracked in the depth images), as :attr:`Part.source`;
+    track: its motion relative to the static scene when it was posed (as a part's track), else
+    None — what an evaluation matches against the truth to say which rule lost a true part."""
 
     cluster: int
     reason: str
@@ -91,6 +93,7 @@ class Rejected:
     other: int | None = None
     name: str = ""
     source: str = "features"
+    track: PoseTrack | None = field(default=None, repr=False, compare=False)
 
 
 OTHER = "{other}"  # in a Rejected reason: the candidate it names, resolved by named_rejections
@@ -333,7 +336,8 @@ def candidate_part(cluster: int, m: ClusterMotion, base: ClusterMotion, cfg: Vis
     else:
         return Part(name, cluster, _motion_track(rel, name, timestamps), rel.n_tracks, n_seen, med_rms, d, a,
                     rel.points), None
-    return None, Rejected(cluster, reason, m.n_tracks, n_seen, info)
+    return None, Rejected(cluster, reason, m.n_tracks, n_seen, info,
+                          track=_motion_track(rel, name, timestamps) if n_seen else None)
 
 
 def split_free_body(traj: Trajectories, labels: np.ndarray, part: "Part", base: ClusterMotion, others: list["Part"],
@@ -899,7 +903,8 @@ class _Rules:
         """Reject ``p``; ``other``: the part ``{other}`` in ``reason`` names (see :class:`Rejected`)."""
         n = p.n_trajectories if n_trajectories is None else n_trajectories
         self.rejected.append(Rejected(p.cluster, reason, n, p.frames_seen, detail,
-                                      other=None if other is None else other.cluster, source=p.source))
+                                      other=None if other is None else other.cluster, source=p.source,
+                                      track=p.track))
 
 
 def _join_fragments(parts: list[Part], r: _Rules) -> list[Part]:
