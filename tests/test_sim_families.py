@@ -202,6 +202,7 @@ def test_lost_parts_are_attributed_to_the_rule_that_rejected_them():
         "the surface of another, tracked in depth, which sees more of its motion"
     assert rule_of("depth body: follows candidate 3 loosely while it moves (hand)") == \
         "depth body: follows another loosely while it moves"
+    assert rule_of("attached to part1 for 55% of the time") == "attached to another for most of the time"
     n = 60
     t = np.linspace(0.0, 1.2, n)
     q = np.stack([np.zeros(n), np.sin(t / 2), np.zeros(n), np.cos(t / 2)], 1)

@@ -87,6 +87,7 @@ def rule_of(reason: str) -> str:
     the explanation in brackets): the vision rule that applied."""
     r = re.sub(r"\b(part|candidate )\d+\b", "another", reason)
     r = re.sub(r"\s*\([^)]*\)", "", r)
+    r = re.sub(r"\b\d+(\.\d+)? ?%", "most", r)
     return r.strip()
 
 
