@@ -220,3 +220,11 @@ def test_lost_parts_are_attributed_to_the_rule_that_rejected_them():
               "timings": {k: 0.0 for k in ("vision", "language", "fit", "fusion")},
               **{m: {"s_v": 0, "s_s": 0, "s_h": 0, "joints": []} for m in ("vision", "caption")}} for i in range(2)]
     assert aggregate(demos)["total"]["lost_to"] == {"static": 2}
+    from kinograph.eval.objects import rejected_rows
+
+    rows = rejected_rows(rejected, {"door": door})
+    assert [r["truth"] for r in rows] == ["door", "door", None, None]
+    assert lost_to("door", rows, {"door": door}) == "static: moves within its pose noise"
+    demos[0]["rejected"] = rows
+    assert aggregate(demos)["total"]["rejections"]["short-lived"] == [1, 0]
+    assert aggregate(demos)["total"]["rejections"]["few trajectories"] == [0, 1]

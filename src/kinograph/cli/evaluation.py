@@ -255,7 +255,7 @@ def bench_objects(
     height: int = typer.Option(480, "--height", min=48, help="Rendered image height in pixels."),
     out: Path = typer.Option(Path("bench-out"), "--out", help="Directory for objects.md, objects.json, objects.png."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars on stderr."),
-    readme: Optional[Path] = typer.Option(None, "--readme", help="Also replace the bench-objects section of this file."),
+    readme: Optional[Path] = typer.Option(None, "--readme", help="Also replace the bench-objects section (train split: bench-objects-train) of this file."),
     executor: str = typer.Option("local", "--executor", help="Where the demos are evaluated: local (--workers processes) or ray (pip install 'kinograph[ray]')."),
     address: Optional[str] = typer.Option(None, "--address", help="Ray cluster address for --executor ray."),
 ) -> None:
@@ -275,7 +275,8 @@ def bench_objects(
     check_seed(seed)
     check_render_settings(width, height, frames)
     check_output_dir(out, replaced=False)
-    check_readme(readme, "bench-objects")
+    section = "bench-objects" if split == "test" else f"bench-objects-{split}"  # (--split is checked above)
+    check_readme(readme, section)
     con = console()
     err = console(stderr=True)
     t0 = time.perf_counter()
@@ -302,7 +303,7 @@ def bench_objects(
     if readme is not None:
         from kinograph.eval.readme import update_section
 
-        update_section(readme, "bench-objects", md)
+        update_section(readme, section, md)
     from rich.table import Table
 
     tab = Table(title=f"objects benchmark, {split} split ({result['meta']['n_demos']} demos)")

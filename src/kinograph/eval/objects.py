@@ -91,16 +91,30 @@ def rule_of(reason: str) -> str:
     return r.strip()
 
 
-NOT_PROPOSED = "never proposed (no candidate matches it)"
+NOT_PROPOSED = "never proposed"  # no rejected candidate matches the true part
+
+
+def rejected_rows(rejected, truth_parts, match: MatchConfig = MatchConfig()) -> list[dict[str, Any]]:
+    """Per rejected candidate: its rule (:func:`rule_of`), source, frames seen, and the true part
+    its track matches as a found part's would (:func:`map_parts`), else None."""
+    rows = []
+    for r in rejected:
+        truth = None
+        if r.track is not None and r.track.valid.sum() >= 2:
+            truth = next((t for t in truth_parts if t != WORLD
+                          and map_parts({"x": r.track}, {t: truth_parts[t]}, match).mapping), None)
+        rows.append({"rule": rule_of(r.reason), "source": r.source, "frames_seen": int(r.frames_seen), "truth": truth})
+    return rows
 
 
 def lost_to(truth: str, rejected, truth_parts, match: MatchConfig = MatchConfig()) -> str:
     """Which rule lost the true part ``truth`` (one vision did not report): the rule of the rejected
     candidate, among those whose track matches it as a found part would (:func:`map_parts`), that
-    was seen in the most frames, else :data:`NOT_PROPOSED`."""
-    hits = [r for r in rejected if r.track is not None and r.track.valid.sum() >= 2
-            and map_parts({"x": r.track}, {truth: truth_parts[truth]}, match).mapping]
-    return rule_of(max(hits, key=lambda r: r.frames_seen).reason) if hits else NOT_PROPOSED
+    was seen in the most frames, else :data:`NOT_PROPOSED`. ``rejected``: Rejected candidates or
+    :func:`rejected_rows`."""
+    rows = rejected if all(isinstance(r, dict) for r in rejected) else rejected_rows(rejected, truth_parts, match)
+    hits = [r for r in rows if r["truth"] == truth]
+    return max(hits, key=lambda r: r["frames_seen"])["rule"] if hits else NOT_PROPOSED
 
 
 def evaluate_object_demo(path: str | os.PathLike, match: MatchConfig = MatchConfig()) -> dict[str, Any]:
@@ -128,8 +142,9 @@ def evaluate_object_demo(path: str | os.PathLike, match: MatchConfig = MatchConf
     out: dict[str, Any] = {"name": path.name, "path": str(path), "family": (gt.object or "").split(",")[0],
                            "object": gt.object, "n_frames": demo.n_frames, "n_truth": gt.n_parts,
                            "n_vision": perception.n_parts, "caption_text": caption, "mapping": mapping,
-                           "lost_to": {t: lost_to(t, perception.rejected, gt.parts, match)
-                                       for t in gt.parts if t != WORLD and t not in set(mapping.values())}}
+                           "rejected": (rej := rejected_rows(perception.rejected, gt.parts, match)),
+                           "lost_to": {t: lost_to(t, rej, gt.parts) for t in gt.parts
+                                       if t != WORLD and t not in set(mapping.values())}}
     t["fit"] = t["fusion"] = 0.0
     if perception.n_parts:
         tracks = perception.tracks()
@@ -222,6 +237,11 @@ def summarize(demos: list[dict[str, Any]]) -> dict[str, Any]:
             "lost": _pct([j["lost"] for j in found if j["lost"] is not None]),
         }
     res["lost_to"] = dict(Counter(r for d in ok for r in d.get("lost_to", {}).values()).most_common())
+    rej: dict[str, list[int]] = {}
+    for d in ok:
+        for r in d.get("rejected", []):
+            rej.setdefault(r["rule"], [0, 0])[0 if r["truth"] else 1] += 1
+    res["rejections"] = dict(sorted(rej.items(), key=lambda kv: -sum(kv[1])))  # rule -> [true parts, others]
     res["timings_median"] = {k: _q([d["timings"][k] for d in ok], 50) for k in ("vision", "language", "fit", "fusion")} if ok else {}
     return res
 
@@ -283,6 +303,11 @@ def render_markdown(result: dict[str, Any]) -> str:
             fams = sorted(((s["lost_to"].get(rule, 0), f) for f, s in agg["families"].items() if s["lost_to"].get(rule)),
                           reverse=True)
             lines.append(f"| {rule} | {k} | " + ", ".join(f"{f} ({c})" for c, f in fams) + " |")
+    rej = agg["total"].get("rejections", {})
+    if rej:
+        lines += ["", "How selective each rule is: the candidates it rejected that match a true part, and the others:", "",
+                  "| rule | true parts rejected | other candidates rejected |", "|---|---|---|"]
+        lines += [f"| {rule} | {a} | {b} |" for rule, (a, b) in rej.items()]
     if agg["total"]["failed"]:
         lines.append("")
         lines.append(f"{agg['total']['failed']} demo(s) failed: " + "; ".join(
