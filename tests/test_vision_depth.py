@@ -187,30 +187,3 @@ def test_gauss_newton_step_recovers_a_small_motion():
     Y2 = X2 + [0.0, 0.0, 0.003]
     o2, t2 = _gn_step(X2, Y2, N, np.zeros(len(X), bool), w)
     assert abs(t2[2] - 0.003) < 5e-4 and np.linalg.norm(o2[:2]) < 1e-3
-
-
-def _drawer_and_arm(T: int = 60) -> tuple[_Plate, _Plate]:
-    """A drawer front on the optical axis pulled 20 cm towards the camera (frames 10-34): its
-    silhouette only grows, no pixel of it reads farther. And an arm-like plate that comes into
-    view from the left image border at frame 6 and stays."""
-    drawer = _Plate((0.15, 0.08), np.zeros((T, 3)), np.tile(np.eye(3), (T, 1, 1)))
-    arm = _Plate((0.3, 0.05), np.zeros((T, 3)), np.tile(np.eye(3), (T, 1, 1)))
-    for t in range(T):
-        drawer.centres[t] = [0.0, 0.0, 1.8 - 0.2 * np.clip((t - 10) / 24.0, 0, 1)]
-        arm.centres[t] = [-0.6 if t >= 6 else -3.0, -0.3, 1.2]
-    return drawer, arm
-
-
-def test_a_drawer_pulled_towards_the_camera_is_seeded_by_nearer_readings():
-    """Moving towards the camera, a surface only ever reads nearer: far seeds miss it, near seeds
-    find it; the arm that came in from the image border is not seeded."""
-    from dataclasses import replace
-
-    drawer, arm = _drawer_and_arm()
-    demo = _render([drawer, arm], len(drawer.centres), seed=7)
-    assert depth_bodies(demo, config=CFG) == []
-    bodies = depth_bodies(demo, config=replace(CFG, near_seeds=True))
-    assert len(bodies) == 1
-    te, re = _errors(bodies[0], drawer)
-    assert np.median(te) < 0.01 and np.median(re) < 1.0
-    assert np.abs(bodies[0].points[:, :2]).max() < 0.2  # its points are the drawer's, not the arm's

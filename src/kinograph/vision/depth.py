@@ -68,9 +68,6 @@ class DepthConfig:
     change_min, change_k: a reading differs from the reference if by more than
                      max(change_min, change_k·q(z)).
     persist:         consecutive "farther" observations that make a seed.
-    near_seeds:      also seed where the reference surface reads *nearer* (a drawer pulled towards
-                     the camera), except in nearer regions connected to the image border (the
-                     arm coming into view); see :func:`_seeds`.
     grow_rings:      rings of growth from the seeds over depth-continuous neighbours.
     edge_min, edge_k, edge_slope: neighbours are depth-continuous if their depth difference is
                      below max(edge_min, edge_k·q(z)) + edge_slope·(pixel footprint at z)
@@ -112,7 +109,6 @@ class DepthConfig:
     change_min: float = 0.02
     change_k: float = 3.0
     persist: int = 3
-    near_seeds: bool = False
     grow_rings: int = 4
     edge_min: float = 0.012
     edge_k: float = 2.0
@@ -230,23 +226,8 @@ def _reference(Z: np.ndarray, n: int) -> np.ndarray:
     return ref
 
 
-def _from_border(mask: np.ndarray) -> np.ndarray:
-    """The pixels of ``mask`` in 8-connected regions that touch the image border."""
-    import cv2
-
-    n, lab = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
-    if n <= 1:
-        return np.zeros(mask.shape, bool)
-    border = np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]))
-    return np.isin(lab, border[border > 0])
-
-
 def _seeds(Z: np.ndarray, ref: np.ndarray, cfg: DepthConfig):
-    """Seed mask (h, w) and onset frame (first frame of a persistent changed run, -1 if none).
-
-    A reference pixel is changed where it reads farther than the reference by more than τ(z),
-    and, with ``near_seeds``, nearer by more than τ(z) outside the nearer regions that touch
-    the image border (what comes in front from outside the view: the person's arm)."""
+    """Seed mask (h, w) and onset frame (first frame of a persistent 'farther' run, -1 if none)."""
     tau = _tau(ref, cfg)
     ok = ref > 0
     state = np.zeros(ref.shape, bool)
@@ -256,9 +237,6 @@ def _seeds(Z: np.ndarray, ref: np.ndarray, cfg: DepthConfig):
         z = Z[t]
         v = z > 0
         far = v & ok & (z - ref > tau)
-        if cfg.near_seeds:
-            near = v & ok & (ref - z > tau)
-            far |= near & ~_from_border(v & ((ref <= 0) | (ref - z > tau)))
         state = np.where(v, far, state)
         run = np.where(state, run + 1, 0)
         hit = (run >= cfg.persist) & (onset < 0)
