@@ -223,7 +223,7 @@ def test_lost_parts_are_attributed_to_the_rule_that_rejected_them():
     from kinograph.eval.objects import rejected_rows
 
     rows = rejected_rows(rejected, {"door": door})
-    assert [r["truth"] for r in rows] == ["door", "door", None, None]
+    assert [r["matches"] for r in rows] == [["door"], ["door"], [], []]
     assert lost_to("door", rows, {"door": door}) == "static: moves within its pose noise"
     demos[0]["rejected"] = rows
     assert aggregate(demos)["total"]["rejections"]["short-lived"] == [1, 0]

@@ -95,15 +95,15 @@ NOT_PROPOSED = "never proposed"  # no rejected candidate matches the true part
 
 
 def rejected_rows(rejected, truth_parts, match: MatchConfig = MatchConfig()) -> list[dict[str, Any]]:
-    """Per rejected candidate: its rule (:func:`rule_of`), source, frames seen, and the true part
-    its track matches as a found part's would (:func:`map_parts`), else None."""
+    """Per rejected candidate: its rule (:func:`rule_of`), source, frames seen, and the true parts
+    its track matches as a found part's would (:func:`map_parts`; ``matches``, each true part
+    judged alone)."""
     rows = []
     for r in rejected:
-        truth = None
+        hits: list[str] = []
         if r.track is not None and r.track.valid.sum() >= 2:
-            truth = next((t for t in truth_parts if t != WORLD
-                          and map_parts({"x": r.track}, {t: truth_parts[t]}, match).mapping), None)
-        rows.append({"rule": rule_of(r.reason), "source": r.source, "frames_seen": int(r.frames_seen), "truth": truth})
+            hits = [t for t in truth_parts if t != WORLD and map_parts({"x": r.track}, {t: truth_parts[t]}, match).mapping]
+        rows.append({"rule": rule_of(r.reason), "source": r.source, "frames_seen": int(r.frames_seen), "matches": hits})
     return rows
 
 
@@ -113,7 +113,7 @@ def lost_to(truth: str, rejected, truth_parts, match: MatchConfig = MatchConfig(
     was seen in the most frames, else :data:`NOT_PROPOSED`. ``rejected``: Rejected candidates or
     :func:`rejected_rows`."""
     rows = rejected if all(isinstance(r, dict) for r in rejected) else rejected_rows(rejected, truth_parts, match)
-    hits = [r for r in rows if r["truth"] == truth]
+    hits = [r for r in rows if truth in r["matches"]]
     return max(hits, key=lambda r: r["frames_seen"])["rule"] if hits else NOT_PROPOSED
 
 
@@ -240,7 +240,7 @@ def summarize(demos: list[dict[str, Any]]) -> dict[str, Any]:
     rej: dict[str, list[int]] = {}
     for d in ok:
         for r in d.get("rejected", []):
-            rej.setdefault(r["rule"], [0, 0])[0 if r["truth"] else 1] += 1
+            rej.setdefault(r["rule"], [0, 0])[0 if r["matches"] else 1] += 1
     res["rejections"] = dict(sorted(rej.items(), key=lambda kv: -sum(kv[1])))  # rule -> [true parts, others]
     res["timings_median"] = {k: _q([d["timings"][k] for d in ok], 50) for k in ("vision", "language", "fit", "fusion")} if ok else {}
     return res
