@@ -228,3 +228,22 @@ def test_lost_parts_are_attributed_to_the_rule_that_rejected_them():
     demos[0]["rejected"] = rows
     assert aggregate(demos)["total"]["rejections"]["short-lived"] == [1, 0]
     assert aggregate(demos)["total"]["rejections"]["few trajectories"] == [0, 1]
+
+
+def test_vision_settings_for_ablations(cli, tmp_path):
+    """bench objects --set NAME=VALUE changes one VisionConfig field; a bad one is one line, exit 2."""
+    from kinograph.eval.objects import parse_settings, vision_config
+    from kinograph.vision import VisionConfig
+
+    v = parse_settings(["min_seen_fraction=0", "latent_chains=false", "work_size=[320, 240]"])
+    cfg = vision_config(v)
+    assert cfg.min_seen_fraction == 0.0 and isinstance(cfg.min_seen_fraction, float)
+    assert cfg.latent_chains is False and cfg.work_size == (320, 240)
+    assert vision_config({}) == VisionConfig()
+    for bad, words in ((["nonsense=1"], "not a setting"), (["latent_chains=3"], "expected a bool"),
+                       (["min_seen_fraction"], "NAME=VALUE"), (["max_features=many"], "expected a int")):
+        with pytest.raises(InputError, match=words):
+            vision_config(parse_settings(bad))
+    code, out, err = cli(["bench", "objects", "--split", "train", "--set", "nonsense=1", "--out", str(tmp_path / "o")])
+    assert code == 2 and "not a setting" in err and err.strip().count("\n") == 0 and "Traceback" not in err
+    assert not (tmp_path / "o").exists()

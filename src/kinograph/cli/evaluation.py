@@ -258,6 +258,7 @@ def bench_objects(
     readme: Optional[Path] = typer.Option(None, "--readme", help="Also replace the bench-objects section (train split: bench-objects-train) of this file."),
     executor: str = typer.Option("local", "--executor", help="Where the demos are evaluated: local (--workers processes) or ray (pip install 'kinograph[ray]')."),
     address: Optional[str] = typer.Option(None, "--address", help="Ray cluster address for --executor ray."),
+    settings: list[str] = typer.Option([], "--set", help="A vision setting other than its default, NAME=VALUE (a VisionConfig field, e.g. --set min_seen_fraction=0), repeatable: for ablations on the train split."),
 ) -> None:
     """The objects benchmark (train or test split).
 
@@ -271,6 +272,10 @@ def bench_objects(
     from kinograph.eval.executor import check_executor
 
     preset = preset_for(split, quick)
+    from kinograph.eval.objects import parse_settings, vision_config
+
+    vision = parse_settings(settings)
+    vision_config(vision)
     check_executor(executor, workers, address)
     check_seed(seed)
     check_render_settings(width, height, frames)
@@ -290,12 +295,13 @@ def bench_objects(
         cmd = f"kinograph bench objects --split {split}" + (" --quick" if quick else "") + (
             f" --seed {seed}" if seed else "") + (f" --workers {workers}" if workers != 2 else "") + (
             f" --width {width} --height {height}" if (width, height) != (640, 480) else "") + (
-            f" --frames {frames}" if frames is not None else "")
+            f" --frames {frames}" if frames is not None else "") + "".join(f" --set {x}" for x in settings)
         meta = {"command": cmd, "preset": preset, "split": split, "seed": seed, "workers": workers, "width": width,
-                "height": height, "frames": frames, "dataset": str(root), "render_s": render_s}
+                "height": height, "frames": frames, "dataset": str(root), "render_s": render_s,
+                "vision_settings": vision}
         if executor != "local":
             meta["command"] += f" --executor {executor}" + (f" --address {address}" if address else "")
-        result = run_objects_bench(paths, workers, meta, lambda r: p.update(ev, advance=1), executor, address)
+        result = run_objects_bench(paths, workers, meta, lambda r: p.update(ev, advance=1), executor, address, vision)
     result["meta"]["seconds"] = time.perf_counter() - t0
     err.print(plain(f"dataset: {root} ({'rendered in %.0f s' % render_s if rendered else 'cached'})"), markup=False)
     files = write_outputs(result, out)

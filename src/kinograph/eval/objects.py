@@ -117,7 +117,49 @@ def lost_to(truth: str, rejected, truth_parts, match: MatchConfig = MatchConfig(
     return max(hits, key=lambda r: r["frames_seen"])["rule"] if hits else NOT_PROPOSED
 
 
-def evaluate_object_demo(path: str | os.PathLike, match: MatchConfig = MatchConfig()) -> dict[str, Any]:
+def parse_settings(items: list[str]) -> dict[str, Any]:
+    """``NAME=VALUE`` strings as a dict; a value is read as JSON (0.5, 3, true, [640, 480]) or
+    else kept as a string. A string without ``=`` is one clear line (InputError)."""
+    out: dict[str, Any] = {}
+    for it in items:
+        name, eq, value = it.partition("=")
+        if not eq or not name.strip():
+            raise InputError(f"--set {it!r}: expected NAME=VALUE, e.g. --set min_seen_fraction=0")
+        try:
+            out[name.strip()] = json.loads(value)
+        except ValueError:
+            out[name.strip()] = value
+    return out
+
+
+def vision_config(overrides: dict[str, Any] | None = None):
+    """The default VisionConfig with ``overrides`` (field name -> value) applied; an unknown field
+    or a value of the wrong kind is one clear line (InputError)."""
+    import dataclasses
+
+    from kinograph.vision import VisionConfig
+
+    cfg = VisionConfig()
+    if not overrides:
+        return cfg
+    fields = {f.name: f for f in dataclasses.fields(VisionConfig)}
+    overrides = dict(overrides)
+    for k, v in overrides.items():
+        if k not in fields or k in ("depth", "seed"):
+            raise InputError(f"--set {k}: not a setting of the vision stage (VisionConfig fields: "
+                             f"{', '.join(n for n in fields if n not in ('depth', 'seed'))})")
+        old = getattr(cfg, k)
+        if isinstance(old, tuple) and isinstance(v, list):
+            v = overrides[k] = tuple(v)
+        ok = (isinstance(v, bool) == isinstance(old, bool)) and (
+            isinstance(v, type(old)) or (isinstance(old, float) and isinstance(v, int)))
+        if not ok:
+            raise InputError(f"--set {k}={v!r}: expected a {type(old).__name__} like the default {old!r}")
+    return dataclasses.replace(cfg, **{k: (float(v) if isinstance(getattr(cfg, k), float) else v) for k, v in overrides.items()})
+
+
+def evaluate_object_demo(path: str | os.PathLike, match: MatchConfig = MatchConfig(),
+                         vision: dict[str, Any] | None = None) -> dict[str, Any]:
     """Vision-only and captioned graphs of one demo, scored against its groundtruth.json."""
     from kinograph.eval.paper import check_demo
     from kinograph.fusion import FusionConfig, fuse
@@ -131,7 +173,7 @@ def evaluate_object_demo(path: str | os.PathLike, match: MatchConfig = MatchConf
     gt = demo.groundtruth
     t: dict[str, float] = {}
     t0 = time.perf_counter()
-    perception = perceive(demo, VisionConfig())
+    perception = perceive(demo, vision_config(vision))
     t["vision"] = time.perf_counter() - t0
     parts = {p.name: p.track for p in perception.parts}
     mapping = map_parts(parts, gt.parts, match).mapping
@@ -170,10 +212,10 @@ def evaluate_object_demo(path: str | os.PathLike, match: MatchConfig = MatchConf
     return out
 
 
-def _worker(path: str) -> dict[str, Any]:
+def _worker(path: str, vision: dict[str, Any] | None = None) -> dict[str, Any]:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     try:
-        return evaluate_object_demo(path)
+        return evaluate_object_demo(path, vision=vision)
     except KinographError as e:
         return {"path": path, "name": Path(path).name, "error": str(e)}
     except Exception as e:  # a crash on one object is that object's failure, reported with the rest
@@ -185,22 +227,25 @@ def _worker(path: str) -> dict[str, Any]:
 
 
 def evaluate_many(paths: list[Path], workers: int = 1, progress: Callable[[dict[str, Any]], None] | None = None,
-                  executor: str = "local", address: str | None = None) -> list[dict[str, Any]]:
+                  executor: str = "local", address: str | None = None,
+                  vision: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     """``evaluate_object_demo`` over ``paths``: in this process, ``workers`` local processes, or
-    Ray tasks (:mod:`kinograph.eval.executor`); the same results either way."""
+    Ray tasks (:mod:`kinograph.eval.executor`); the same results either way. ``vision``: settings
+    of the vision stage other than the defaults (:func:`vision_config`)."""
     from kinograph.eval.executor import check_executor, make_executor
 
     check_executor(executor, workers, address)
+    vision_config(vision)  # refused here, not once per demo
     out: list[dict[str, Any]] = []
     if executor == "local" and (workers == 1 or len(paths) == 1):
         for p in paths:
-            r = _worker(str(p))
+            r = _worker(str(p), vision)
             out.append(r)
             if progress:
                 progress(r)
     else:
         with make_executor(executor, min(workers, len(paths)), address) as ex:
-            for _, r in ex.map_unordered(_worker, [(str(p),) for p in paths]):
+            for _, r in ex.map_unordered(_worker, [(str(p), vision) for p in paths]):
                 out.append(r)
                 if progress:
                     progress(r)
@@ -356,9 +401,10 @@ def preset_for(split: str, quick: bool) -> str:
 
 def run_objects_bench(paths: list[Path], workers: int, meta: dict[str, Any],
                       progress: Callable[[dict[str, Any]], None] | None = None,
-                      executor: str = "local", address: str | None = None) -> dict[str, Any]:
+                      executor: str = "local", address: str | None = None,
+                      vision: dict[str, Any] | None = None) -> dict[str, Any]:
     t = time.perf_counter()
-    demos = evaluate_many(paths, workers, progress, executor, address)
+    demos = evaluate_many(paths, workers, progress, executor, address, vision)
     return {"meta": {**meta, "n_demos": len(demos), "evaluate_s": time.perf_counter() - t},
             "aggregate": aggregate(demos), "demos": demos}
 
