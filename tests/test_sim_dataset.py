@@ -94,3 +94,20 @@ def test_a_failing_pool_block_does_not_finish_the_queue():
             raise KeyboardInterrupt
     assert time.perf_counter() - t1 < 15  # one job alone takes 30 s
     assert procs and not any(p.is_alive() for p in procs)  # stopped before the caller cleans up
+
+
+def test_render_cache_is_kept_under_the_simulators_version(monkeypatch, tmp_path):
+    """Cached renders live under a hash of the simulator's code and data and MuJoCo's version:
+    another simulator renders afresh instead of reusing demos it would not make."""
+    import mujoco
+
+    from kinograph.eval.paper import default_cache_dir
+    from kinograph.sim.dataset import render_version
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    v = render_version()
+    assert len(v) == 8 and v == render_version()
+    d = default_cache_dir("paper", 3, None, 640, 480)
+    assert d.parent == tmp_path / "kinograph" / "bench" and d.name == f"paper-s3-640x480-fnatural-r{v}"
+    monkeypatch.setattr(mujoco, "__version__", mujoco.__version__ + ".other")
+    assert render_version() != v and default_cache_dir("paper", 3, None, 640, 480) != d

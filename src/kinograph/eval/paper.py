@@ -745,9 +745,12 @@ def bar_chart(result: dict[str, Any], truth: str = "groundtruth") -> bytes:
 # ----------------------------------------------------------------------------------------------
 # the whole bench
 def default_cache_dir(preset: str, seed: int, frames: int | None, width: int, height: int) -> Path:
-    """Where a generated dataset is kept between runs ($XDG_CACHE_HOME/kinograph/bench/...)."""
+    """Where a generated dataset is kept between runs ($XDG_CACHE_HOME/kinograph/bench/...), under
+    the simulator's :func:`~kinograph.sim.dataset.render_version`."""
+    from kinograph.sim.dataset import render_version
+
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "kinograph" / "bench"
-    return base / f"{preset}-s{seed}-{width}x{height}-f{frames or 'natural'}"
+    return base / f"{preset}-s{seed}-{width}x{height}-f{frames or 'natural'}-r{render_version()}"
 
 
 def ensure_dataset(preset: str, data: str | os.PathLike | None, seed: int, frames: int | None, width: int, height: int,

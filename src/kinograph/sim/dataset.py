@@ -69,6 +69,22 @@ class Job:
     knobs: tuple[tuple[str, object], ...] = ()   # realism knobs of this demo (kinograph.sim.scene.Knobs)
 
 
+def render_version() -> str:
+    """A short hash of what a rendering depends on: the simulator's source and data files and
+    MuJoCo's version. Cached renders are kept under it, so a change to any of them renders afresh
+    instead of reusing demos the code would no longer make."""
+    import hashlib
+
+    import mujoco
+
+    root = Path(__file__).parent
+    h = hashlib.sha1(mujoco.__version__.encode())
+    for f in sorted(root.glob("*.py")) + sorted(p for p in (root.parent / "data" / "sim").rglob("*") if p.is_file()):
+        h.update(f.relative_to(root.parent).as_posix().encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:8]
+
+
 def _demo_name(obj: str, k: int) -> str:
     stem = obj[len("random:"):] if obj.startswith("random:") else obj.replace(":", "-")
     return f"{stem}_{k:02d}"
