@@ -102,7 +102,8 @@ def caption_cases() -> list[CaptionCase]:
 
 
 # ----------------------------------------------------------------------------------------------
-CORPUS_HALVES = ("dev", "test")
+CORPUS_HALVES = ("dev", "dev2", "test")
+DEV_HALVES = ("dev", "dev2")  # tuned on; "test" is frozen and only reported
 CORPUS_TYPES = ("prismatic", "revolute", "none")
 
 
@@ -128,8 +129,8 @@ class CorpusCase:
 
 
 def corpus_cases(half: str = "dev") -> list[CorpusCase]:
-    """The evaluation corpus ``data/language/corpus_<half>.tsv`` (dev: tune on it; test: frozen,
-    reported only). Rows: style <TAB> caption <TAB> 'phrase=type;...'."""
+    """The evaluation corpus ``data/language/corpus_<half>.tsv`` (dev and dev2: tune on them;
+    test: frozen, reported only). Rows: style <TAB> caption <TAB> 'phrase=type;...'."""
     if half not in CORPUS_HALVES:
         raise KinographError(f"unknown corpus half {half!r} (choose from {', '.join(CORPUS_HALVES)})")
     path = data_path(f"corpus_{half}.tsv")
