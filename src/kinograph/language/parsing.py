@@ -706,6 +706,9 @@ class _Analysis:
             return subj, False
         if v.dep_ in ("amod", "acl") and self._is_noun(v.head) and not self._is_agent(v.head):
             return [v.head], v.tag_ == "VBN"  # "the opened door" / "the spinning wheel"
+        if (v.dep_ == "amod" and v.tag_ in ("VBN", "VBG") and v.i + 1 < len(self.doc)
+                and self._is_noun(nxt := self.doc[v.i + 1]) and not self._is_agent(nxt)):
+            return [nxt], v.tag_ == "VBN"  # "a folded flap hangs": the participle before its noun, hung elsewhere
         if relcl_head is not None and self._is_noun(relcl_head) and not self._is_agent(relcl_head):
             return [relcl_head], False
         # right-node raising: "he pushes and pulls the drawer"
@@ -767,7 +770,91 @@ def _extract(doc: Any, words: dict[int, str] | None = None) -> list[VerbNoun]:
             used[len(out) - 1] = (t.i, n.i)
         if not targets:
             pass
+    _nominalisations(an, out, used, negated)
+    order = sorted(range(len(out)), key=lambda k: used.get(k, (10**6, 0))[0])
+    out[:] = [out[k] for k in order]
+    used = {new: used[old] for new, old in enumerate(order) if old in used}
     return _surface_fallback(an, out, used, negated)
+
+
+# noun suffix -> verb ending: "rotation" -> "rotate", "insertion" -> "insert", "extension" ->
+# "extend", "revolution" -> "revolve", "withdrawal" -> "withdraw", "movement" -> "move", "ascent" -> "ascend"
+_NOMINAL_SUFFIXES = (("ation", "ate"), ("ion", ""), ("ion", "e"), ("sion", "d"), ("sion", "de"), ("ution", "ve"),
+                     ("al", ""), ("ment", ""), ("ent", "end"))
+
+
+def _nominal_verb(an: "_Analysis", t: Any) -> str | None:
+    """The motion verb a noun names: "the *opening* of the hatch", "the *rotation* of the
+    turntable", "a quick *twist* of the knob" — an -ing form, a derived noun, or the verb itself
+    used as a noun (unless the noun lexicon knows that word as a part: "the *slide* of the
+    microscope" is a part)."""
+    from kinograph.language.lexicon import noun_evidence_table
+
+    low = t.text.lower()
+    motion = an.wl.motion_verbs
+    sing = lemmas(low, "NOUN")[0]
+    cands: list[str] = []
+    if low.endswith("ing"):
+        cands += lemmas(low, "VERB")
+    for suf, rep in _NOMINAL_SUFFIXES:
+        if sing.endswith(suf) and len(sing) > len(suf) + 2:
+            cands.append(sing[: -len(suf)] + rep)
+    if sing not in noun_evidence_table():
+        cands.append(sing)
+    return next((c for c in cands if c in motion), None)
+
+
+def _nominalisations(an: "_Analysis", out: list[VerbNoun], used: dict[int, tuple[int, int]], negated: set[int]) -> None:
+    """Mentions of a motion named by a noun with "of": "the opening of the hatch", "after the
+    sliding of the drawer", "a quick twist of the knob" (the part is the object of "of"; it is
+    what is moved). A noun-less mention the parse gave that word as a verb is replaced."""
+    taken = {n for _, n in used.values() if n >= 0}
+    for t in an.doc:
+        if t.i in negated or not (_nounish(t) or t.tag_ == "VBG") or t.i in an.repaired:
+            continue
+        ofs = [c for c in t.children if c.dep_ == "prep" and c.text.lower() == "of" and c.i == t.i + 1]
+        if not ofs:
+            continue
+        if t.dep_ in ("pobj", "dobj") and t.head.text.lower() in ("with", "by", "using"):
+            continue  # the agent's manner: "with a flick of the wrist"
+        verb = _nominal_verb(an, t)
+        if verb is None or verb in an.wl.non_motion_verbs:
+            continue
+        for o in ofs[0].children:
+            if o.dep_ != "pobj":
+                continue
+            r, agent = an.resolve(o)
+            if r is None or agent or r.i in taken or r.text.lower() in _WHOLE_OBJECT | _MEASURE_NOUNS:
+                continue
+            for k in [k for k, (vi, ni) in used.items() if vi == t.i and ni < 0]:
+                out[k] = VerbNoun(an.phrase(r), an.head_lemma(r), verb, an.sent_of.get(t.i, 0), True)
+                used[k] = (t.i, r.i)
+                break
+            else:
+                out.append(VerbNoun(an.phrase(r), an.head_lemma(r), verb, an.sent_of.get(t.i, 0), True))
+                used[len(out) - 1] = (t.i, r.i)
+            taken.add(r.i)
+
+
+def _noun_root_subjects(an: "_Analysis", keep: list[tuple[VerbNoun, int]], taken: set[int]) -> None:
+    """A sentence the parser rooted in a noun ("*The lid*, the flap and the hatch all swing open",
+    "Both *the seat* and the backrest tilt": the verb hung under the first noun as an apposition
+    or conjunct): that noun is one more subject of the first subject-mention's verb after it.
+    ``keep``: (mention, its verb token); ``taken``: tokens already explained."""
+    for sent in an.doc.sents:
+        root = sent.root
+        if not an._is_noun(root) or an._is_agent(root) or root.i in taken:
+            continue
+        if root.text.lower() in _WHOLE_OBJECT | _MEASURE_NOUNS:
+            continue
+        for vn, vi in sorted(keep, key=lambda p: p[1]):
+            if vi <= root.i or vi >= sent.end or vn.patient or not vn.noun:
+                continue
+            if not any(a.i == root.i for a in an.doc[vi].ancestors):
+                continue
+            keep.append((VerbNoun(an.phrase(root), an.head_lemma(root), vn.verb, vn.sentence, False, vn.cues), vi))
+            taken.add(root.i)
+            break
 
 
 _IRREGULAR = {"wound": "wind", "slid": "slide", "swung": "swing", "spun": "spin", "drawn": "draw", "drew": "draw",
@@ -869,6 +956,7 @@ def _surface_fallback(an: "_Analysis", out: list[VerbNoun], used: dict[int, tupl
         keep.append((VerbNoun(noun, lem[0] if lem else hl, lemma, an.sent_of.get(x.i, 0), patient, _surface_cues(an, x)), x.i))
         taken.update(z.i for z in phrase)
         taken.add(x.i)
+    _noun_root_subjects(an, keep, taken)
     keep.sort(key=lambda v: v[1])
     return [v for v, _ in keep]
 
