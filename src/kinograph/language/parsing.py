@@ -909,6 +909,8 @@ def _surface_fallback(an: "_Analysis", out: list[VerbNoun], used: dict[int, tupl
             continue
         low = x.text.lower()
         lemma = _motion_lemma(low)
+        if lemma is None and not any(an.sent_of.get(i, 0) == an.sent_of.get(x.i, 0) for _, i in keep):
+            lemma = _unlisted_verb(an, x)
         if lemma is None or low in _RESULT_WORDS:
             continue
         if x.tag_.startswith("VB") and x.i not in empty and not (x.i == x.sent.start and x.tag_ == "VB"):
@@ -959,6 +961,32 @@ def _surface_fallback(an: "_Analysis", out: list[VerbNoun], used: dict[int, tupl
     _noun_root_subjects(an, keep, taken)
     keep.sort(key=lambda v: v[1])
     return [v for v, _ in keep]
+
+
+_DIRECTION_WORDS = {"left", "right", "up", "down", "open", "shut", "back", "forward", "away", "off", "on"}
+
+
+def _unlisted_verb(an: "_Analysis", x: Any) -> str | None:
+    """In a sentence where the parse found no motion verb, a verb no lexicon lists that the
+    tagger took for a noun after the subject: "The tray *zips* out.", "The flap *wags*.", "The
+    turret *traverses* left." — an "-s" form the lemmatizer knows as a verb, right after a
+    singular noun phrase that opens the sentence, ending its clause. Its lemma, else None."""
+    doc = an.doc
+    low = x.text.lower()
+    if x.tag_ not in ("NNS", "NN", "NNP", "VBZ") or not low.endswith("s") or x.i == x.sent.start:
+        return None
+    lem = lemmas(low, "VERB")[0]
+    if lem == low or not known_verb(lem) or lem in an.wl.non_motion_verbs:
+        return None
+    before = doc[x.sent.start : x.i]
+    if not all(t.pos_ in ("DET", "ADJ", "NOUN", "PROPN", "NUM") or t.tag_ in ("POS", "PRP$") for t in before):
+        return None
+    prev = doc[x.i - 1]
+    if not (prev.pos_ in ("NOUN", "PROPN", "ADJ") and prev.tag_ not in ("NNS", "NNPS")):
+        return None
+    if x.i + 1 < len(doc) and not (_clause_edge(doc, x.i + 1) or doc[x.i + 1].text.lower() in _DIRECTION_WORDS):
+        return None
+    return lem
 
 
 def _clause_edge(doc: Any, i: int) -> bool:
