@@ -65,6 +65,10 @@ _MEASURE_NOUNS = {"turn", "turns", "notch", "notches", "inch", "inches", "bit", 
 # verbs of going that say how a part moves only with a path: "the drawer *comes* out", "the slider *runs* along its track"
 _PATH_VERBS = {"come", "go", "run", "adjust"}
 
+# adjectives of a hand or finger of the agent's: "the left hand" stays the agent's
+_BODY_ADJECTIVES = {"left", "right", "other", "free", "bare", "gloved", "steady", "both", "whole", "index", "middle",
+                    "little", "ring", "big", "small", "strong", "careful", "firm", "single"}
+
 _nlp_lock = threading.Lock()
 _nlp: Any = None
 
@@ -262,6 +266,10 @@ def _verb_tagged_nouns(doc: Any) -> list[int]:
     *handle* rotates" / "turns" (handle/VBP, the real verb a plural noun or a verb after it)."""
     found = []
     for t in doc:
+        if (t.text.lower() == "can" and t.tag_ == "MD" and 0 < t.i < len(doc) - 2 and doc[t.i - 1].tag_ == "NN"
+                and doc[t.i + 1].tag_ in ("VB", "NN") and _clause_edge(doc, t.i + 2)):
+            found.append(t.i)  # "the paint *can* lid", "the watering *can* spout": a noun, not a modal
+            continue
         if t.tag_ not in ("VB", "VBP") or t.i == 0 or t.i + 1 >= len(doc):
             continue
         prev, nxt = doc[t.i - 1], doc[t.i + 1]
@@ -523,6 +531,9 @@ class _Analysis:
                         return False
                 if c.dep_ in ("compound", "poss") and c.i < t.i and _nounish(c) and not self._is_agent(c):
                     return False
+                if (c.dep_ == "amod" and c.i == t.i - 1 and c.pos_ == "ADJ" and c.i > 0 and self.doc[c.i - 1].pos_ == "DET"
+                        and c.text.lower() not in _BODY_ADJECTIVES):
+                    return False  # an unknown noun tagged as an adjective: "the *gripper* fingers"
         return True
 
     def _antecedent(self, pron: Any) -> Any | None:
@@ -725,6 +736,11 @@ class _Analysis:
             return [], False
         if v.dep_ in _INHERIT_DEPS and v.head is not v and self.is_verbish(v.head):
             return self.targets_and_role(v.head, depth + 1)
+        h = v.head
+        if (v.dep_ == "conj" and h is not v and h.dep_ in ("acomp", "oprd") and h.head is not h
+                and self.is_verbish(h.head)):
+            # "the lid is unzipped/JJ and *lifted*": the first participle tagged an adjective of "is"
+            return self.targets_and_role(h.head, depth + 1)
         return [], False
 
 
