@@ -92,9 +92,9 @@ def test_bench_language_json_without_speed(capsys):
     rows = d["accuracy"]
     assert [(r["grounder"], r["backend"]) for r in rows] == [("dictionary", "-"), ("hard", "glove"), ("soft", "glove")]
     for r in rows:
-        for half in ("dev", "test"):
+        for half in ("dev", "dev2", "test"):
             x = r[half]
-            assert x["right"] + x["wrong"] + x["ambiguous"] == x["total"] > 200
+            assert x["right"] + x["wrong"] + x["ambiguous"] == x["total"] > 100
     code, _, err = run(["bench", "language", "--no-speed", "-b", "word2vec"], capsys)
     assert code == 2 and "unknown embedding backend" in err
 

@@ -129,14 +129,14 @@ def _print_table(results: list[dict], title: str) -> None:
 @bench_app.command("language")
 def bench_language(
     backend: list[str] = typer.Option(["glove", "minilm", "combined"], "--backend", "-b", help="Backends to report (repeat; glove, minilm, combined). minilm and combined need kinograph[minilm]."),
-    calibrate: bool = typer.Option(False, "--calibrate", help="Re-measure each grounder x backend's margin and tie on the corpus dev half and rewrite data/language/calibration.json."),
+    calibrate: bool = typer.Option(False, "--calibrate", help="Re-measure each grounder x backend's margin and tie on the corpus dev captions (dev half and dev2) and rewrite data/language/calibration.json."),
     speed: bool = typer.Option(True, "--speed/--no-speed", help="Also measure cold start and per-caption parse + ground time."),
     repeats: int = typer.Option(3, "--repeats", min=1, help="Repetitions for the timings (medians are reported)."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON instead of tables."),
 ) -> None:
     """Grounding accuracy and speed of the language stage.
 
-    Accuracy on the evaluation corpus (dev half: tuned on; test half: frozen) per
+    Accuracy on the evaluation corpus (dev half and dev2: tuned on; test half: frozen) per
     grounder x backend, with the older caption set; plus speed (cold start, per caption)."""
     from rich.table import Table
 
@@ -166,27 +166,30 @@ def bench_language(
         typer.echo(json.dumps(out, indent=2))
         return
     if calibrate:
-        t = Table(title="Calibration on the dev half (written to data/language/calibration.json)")
+        t = Table(title="Calibration on the dev captions, dev + dev2 (written to data/language/calibration.json)")
         for c in ("grounder", "margin", "tie", "dev right", "dev wrong", "dev utility"):
             t.add_column(c)
         for k, c in out["calibration"].items():
             t.add_row(k, f"{c.get('margin', '-')}", f"{c['tie']:g}", f"{c['dev_right']}/{c['dev_total']}", str(c["dev_wrong"]), f"{c['dev_utility']:+.3f}")
         con.print(t)
-    n_dev, n_test = rows[0]["dev"]["total"], rows[0]["test"]["total"]
-    t = Table(title=f"Grounding on the evaluation corpus: labelled moving parts, dev {n_dev} (tuned on) / test {n_test} (frozen); "
-                    "ambiguous includes parts the parser missed")
+    n_dev, n_dev2, n_test = rows[0]["dev"]["total"], rows[0]["dev2"]["total"], rows[0]["test"]["total"]
+    t = Table(title=f"Grounding on the evaluation corpus: labelled moving parts, dev {n_dev} and dev2 {n_dev2} (tuned on) / "
+                    f"test {n_test} (frozen); ambiguous includes parts the parser missed")
     for c in ("grounder", "backend", "margin", "tie", "test right", "test wrong", "test ambiguous (missed)", "test still→moving",
-              "dev right", "dev wrong", "dev ambiguous", "older captions right / wrong"):
+              "dev right", "dev wrong", "dev ambiguous", "dev2 right", "dev2 wrong", "dev2 ambiguous (missed)",
+              "older captions right / wrong"):
         t.add_column(c, justify="left" if c in ("grounder", "backend") else "right")
 
     def pct(x: dict, k: str) -> str:
         return f"{x[k]} ({100.0 * x[k] / x['total']:.1f}%)"
 
     for r in rows:
-        te, dv, bk = r["test"], r["dev"], r["bank"]
+        te, dv, d2, bk = r["test"], r["dev"], r["dev2"], r["bank"]
         t.add_row(r["grounder"], r["backend"], "-" if r["margin"] is None else f"{r['margin']:g}", f"{r['tie']:g}",
                   pct(te, "right"), pct(te, "wrong"), f"{pct(te, 'ambiguous')} ({te['missed']})", f"{te['spurious']}/{te['still']}",
-                  pct(dv, "right"), pct(dv, "wrong"), pct(dv, "ambiguous"), f"{bk['right']} / {bk['wrong']} of {bk['total']}")
+                  pct(dv, "right"), pct(dv, "wrong"), pct(dv, "ambiguous"),
+                  pct(d2, "right"), pct(d2, "wrong"), f"{pct(d2, 'ambiguous')} ({d2['missed']})",
+                  f"{bk['right']} / {bk['wrong']} of {bk['total']}")
     con.print(t)
     if speed:
         t = Table(title=f"Speed (medians of {repeats}; goals: cold start <= 2 s, parse + ground <= 5 ms median)")

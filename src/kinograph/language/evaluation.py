@@ -1,13 +1,13 @@
 """Grounding accuracy, calibration and speed measurements for the language stage.
 
-* :func:`corpus_score` — the evaluation corpus (``data/language/corpus_dev.tsv`` and the frozen
-  ``corpus_test.tsv``, written for evaluation): per labelled moving part, right / wrong /
+* :func:`corpus_score` — the evaluation corpus (``data/language/corpus_dev.tsv``,
+  ``corpus_dev2.tsv`` and the frozen ``corpus_test.tsv``, written for evaluation): per labelled moving part, right / wrong /
   ambiguous (a part the parser misses counts as ambiguous: vision then decides alone), and the
   labelled parts that do not move but got a decisive type.
 * :func:`caption_accuracy` — the older caption set ``data/language/eval_captions.tsv``.
-* :func:`calibrate` — per grounder x backend: the margin and tie that maximise the dev-half
-  utility (right - wrong - spurious) / moving parts; ties go to the smaller values. Dev only: the
-  test half is reported, never tuned on.
+* :func:`calibrate` — per grounder x backend: the margin and tie that maximise the utility
+  (right - wrong - spurious) / moving parts over the dev captions (the dev half and dev2); ties go
+  to the smaller values. Dev only: the test half is reported, never tuned on.
 * :func:`speed` — cold start (a fresh interpreter: imports, spaCy, embeddings, first caption)
   and per-caption parse + ground time after load.
 """
@@ -280,12 +280,20 @@ def utility(s: CorpusScore) -> float:
     return (s.right - s.wrong - s.spurious) / s.total if s.total else float("nan")
 
 
+def dev_cases() -> list[CorpusCase]:
+    """The captions tuned on: the dev half and the second dev set (``corpus_dev.tsv`` and
+    ``corpus_dev2.tsv``), never the frozen test half."""
+    return [c for h in DEV_HALVES for c in corpus_cases(h)]
+
+
 def calibrate(name: str, backend: str) -> dict[str, float]:
-    """The margin and tie of grounder ``name`` on ``backend`` that maximise the dev-half utility."""
+    """The margin and tie of grounder ``name`` on ``backend`` that maximise the utility over the
+    dev captions (dev half and dev2)."""
     best = None
+    cases = dev_cases()
     for m in (MARGIN_GRID if name != "dictionary" else (0.0,)):
         for t in TIE_GRID:
-            sc = corpus_score(_grounder_for(name, backend, m, t), "dev")
+            sc = corpus_score(_grounder_for(name, backend, m, t), cases=cases)
             key = (round(utility(sc), 9), -m, -t)
             if best is None or key > best[0]:
                 best = (key, m, t, sc)
@@ -305,8 +313,8 @@ def write_calibration(backends: list[str]) -> dict[str, dict[str, float]]:
     except FileNotFoundError:
         cur = {}
     cur["_doc"] = (
-        "Measured by `kinograph bench language --calibrate` on the dev half of the evaluation corpus "
-        "(data/language/corpus_dev.tsv) only: per grounder/backend, the margin (a verb whose p(prismatic) "
+        "Measured by `kinograph bench language --calibrate` on the dev captions of the evaluation corpus "
+        "(data/language/corpus_dev.tsv and corpus_dev2.tsv) only, never the frozen test half: per grounder/backend, the margin (a verb whose p(prismatic) "
         "is within it of 0.5 adds no evidence; grid 0..0.45) and tie (|log-odds| at or below it is "
         "ambiguous; grid 0..3) maximising (right - wrong - spurious) / moving parts; ties -> smaller values. "
         "See docs/language.md."
