@@ -223,14 +223,20 @@ def _nounish(t: Any) -> bool:
     return t.pos_ in ("NOUN", "PROPN") or t.tag_ in _NOUN_TAGS
 
 
+def _dashes_as_commas(text: str) -> str:
+    """A spaced dash sets off an aside as commas do ("the lid - hinged at the back - flips up"):
+    the tagger reads the commas (a hyphen inside a word, "fold-down", stays)."""
+    return re.sub(r"\s+[-\u2013\u2014]+\s+", ", ", text)
+
+
 def parse_caption(caption: str, where: str = "caption") -> list[VerbNoun]:
     """All (motion verb, part noun) pairs of ``caption`` in text order."""
-    return _parse([sentence_case(check_caption(caption, where))])[0]
+    return _parse([_dashes_as_commas(sentence_case(check_caption(caption, where)))])[0]
 
 
 def parse_many(captions: list[str]) -> list[list[VerbNoun]]:
     """``parse_caption`` for a batch (uses spaCy's pipe; empty captions raise InputError)."""
-    return _parse([sentence_case(check_caption(c, f"caption {i + 1}")) for i, c in enumerate(captions)])
+    return _parse([_dashes_as_commas(sentence_case(check_caption(c, f"caption {i + 1}"))) for i, c in enumerate(captions)])
 
 
 # the word parsed in place of a part noun the tagger takes for an adverb ("back") or a verb ("handle")
@@ -282,8 +288,10 @@ def _verb_tagged_nouns(doc: Any) -> list[int]:
             continue
         after = doc[nxt.i + 1] if nxt.i + 1 < len(doc) else None
         ends = after is None or after.is_punct or after.pos_ in ("CCONJ", "SCONJ", "ADV", "ADP", "ADJ")
-        if ends and _motion_verb_form(nxt.text.lower()):
-            found.append(t.i)
+        if ends and (_motion_verb_form(nxt.text.lower())
+                     or (lemmas(nxt.text.lower(), "VERB")[0] in _PATH_VERBS and after is not None
+                         and after.text.lower() in _DIRECTION_WORDS)):
+            found.append(t.i)  # ("the press *lever* goes down")
     return found
 
 
@@ -474,7 +482,9 @@ class _Analysis:
         if lemma in _TRANSITIVE_MOTION and any(c.dep_ == "dobj" for c in t.children):
             return True  # "she leans the backrest back" (but "she leans on the table")
         if lemma in _PATH_VERBS:
-            return bool(self.cues(t))  # "the drawer comes out" (but "the cat goes through")
+            # "the drawer comes out", "the piston goes up and down" (but "the cat goes through")
+            return bool(self.cues(t)) or any(x.text.lower() in _DIRECTION_WORDS and x.pos_ in ("ADV", "ADP", "PART")
+                                             for x in self._clause_window(t))
         return lemma not in self.wl.non_motion_verbs
 
     def negated(self, t: Any) -> bool:
@@ -506,6 +516,8 @@ class _Analysis:
         found: list[str] = []
         for x in self._clause_window(t):
             low = x.text.lower()
+            if _approximately(self.doc, x):
+                continue
             objs = [c for c in x.children if c.dep_ == "pobj"]
             if objs and x.pos_ == "ADP":
                 found.append(f"{low} _")
@@ -916,8 +928,9 @@ def _surface_fallback(an: "_Analysis", out: list[VerbNoun], used: dict[int, tupl
         if ni >= 0 and ti == ni - 1 and doc[ni].tag_ == "NNS" and _motion_lemma(doc[ni].text.lower()) is not None \
                 and _clause_edge(doc, ni + 1):
             continue  # "The cat flap/VBD swings/NNS as ...": the motion verb taken as the noun
-        if ni >= 0 and vn.verb not in motion and _motion_lemma(doc[ni].text.lower()) is not None:
-            continue  # ("tube" read as the verb of "tilts")
+        if (ni >= 0 and vn.verb not in motion and doc[ni].text.lower().endswith("s")
+                and _motion_lemma(doc[ni].text.lower()) is not None):
+            continue  # ("tube" read as the verb of "tilts"; but "the press lever goes down" stands)
         keep.append((vn, ti))
         if ni < 0:
             empty.add(ti)
@@ -1008,6 +1021,13 @@ def _unlisted_verb(an: "_Analysis", x: Any) -> str | None:
     return lem
 
 
+def _approximately(doc: Any, x: Any) -> bool:
+    """"about"/"around" before a number means "approximately", not a rotation: "pushed up by
+    *about* twenty centimetres"."""
+    nxt = doc[x.i + 1] if x.i + 1 < len(doc) else None
+    return x.text.lower() in ("about", "around", "round") and nxt is not None and (nxt.pos_ == "NUM" or nxt.like_num)
+
+
 def _clause_edge(doc: Any, i: int) -> bool:
     """Token ``i`` ends a clause or starts a modifier: end of text, punctuation, a conjunction,
     a preposition, a particle or an adverb."""
@@ -1076,6 +1096,8 @@ def _surface_cues(an: "_Analysis", x: Any) -> tuple[str, ...]:
         low = t.text.lower()
         if t.pos_ in ("CCONJ", "SCONJ") or low in (",", ";", "while", "as", "then"):
             break
+        if _approximately(doc, t):
+            continue
         nxt = [z for z in doc[j + 1 : min(j + 5, x.sent.end)] if z.pos_ != "DET" and z.tag_ != "PRP$"]
         if t.pos_ == "ADP" and nxt and _nounish(nxt[0]):
             found += [f"{low} _", f"_ {nxt[0].lemma_.lower()}"]
