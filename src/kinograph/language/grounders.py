@@ -106,20 +106,6 @@ def noun_evidence(head: str) -> Likelihood | None:
     return None if p is None else Likelihood(p, 1.0 - p)
 
 
-def phrase_evidence(head: str, phrase: str) -> Likelihood | None:
-    """The noun evidence of a part phrase: its head noun's, or — when the lexicon does not know the
-    head — that of the nearest modifier it knows: a "drawer *front*" or a "drawer *link*" moves
-    with the drawer, a "door *handle*" with the door."""
-    ne = noun_evidence(head)
-    if ne is not None:
-        return ne
-    for w in reversed(phrase.split()[:-1]):
-        ne = noun_evidence(w)
-        if ne is not None:
-            return ne
-    return None
-
-
 # ----------------------------------------------------------------------------------------------
 def _logit(p: float) -> float:
     p = min(max(p, 1e-6), 1 - 1e-6)
@@ -165,7 +151,7 @@ class Grounder:
 
     def evidence(self, vn: VerbNoun, use_nouns: bool = True) -> tuple[float, float, float]:
         """(verb, cues, noun) log-odds of one parsed pair."""
-        ne = phrase_evidence(vn.head, vn.noun) if use_nouns else None
+        ne = noun_evidence(vn.head) if use_nouns else None
         return self.verb_logit(vn.verb), cue_logit(vn.cues), (0.0 if ne is None else _logit(ne.prismatic))
 
     def mention(self, vn: VerbNoun, use_nouns: bool = True) -> Mention:

@@ -685,6 +685,13 @@ class _Analysis:
         # subject is the part moved
         obj_toks += [s for c in kids if c.dep_ in ("ccomp", "xcomp", "oprd") and c.i > v.i
                      and c.text.lower() in _RESULT_WORDS for s in c.children if s.dep_ in _SUBJ_DEPS and s.i < c.i]
+        # "The jar/dobj lid/nsubj unscrews": an "object" before the verb with the subject between
+        # them is a modifier of the subject
+        for o in [o for o in obj_toks if o.dep_ in ("dobj", "obj") and o.i < v.i]:
+            subj = [c for c in kids if c.dep_ in _SUBJ_DEPS and o.i < c.i < v.i and _nounish(c)]
+            if subj and subj[0].i == o.i + 1 and _nounish(o):
+                obj_toks.remove(o)
+                self.extra_mods.setdefault(subj[0].i, []).append(o)
         objs, _ = self._resolve_all(obj_toks, relcl_head)
         # an amount is no object: "swings both *ways*", "takes two *seconds*" — the subject moves
         objs = [o for o in objs if o.text.lower() not in _MEASURE_NOUNS]
