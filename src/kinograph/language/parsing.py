@@ -65,6 +65,8 @@ _MEASURE_NOUNS = {"turn", "turns", "notch", "notches", "inch", "inches", "bit", 
 # verbs of going that say how a part moves only with a path: "the drawer *comes* out", "the slider *runs* along its track"
 _PATH_VERBS = {"come", "go", "run", "adjust"}
 
+# agent words that also name parts of things ("the minute hand", "the gripper fingers")
+_BODY_PARTS = {"hand", "finger", "thumb"}
 # adjectives of a hand or finger of the agent's: "the left hand" stays the agent's
 _BODY_ADJECTIVES = {"left", "right", "other", "free", "bare", "gloved", "steady", "both", "whole", "index", "middle",
                     "little", "ring", "big", "small", "strong", "careful", "firm", "single"}
@@ -537,7 +539,7 @@ class _Analysis:
     def _is_agent(self, t: Any) -> bool:
         if not (t.lemma_.lower() in self.wl.agents or t.text.lower() in self.wl.agents):
             return False
-        if _nounish(t) and t.tag_ not in ("PRP", "PRP$"):
+        if _nounish(t) and t.tag_ not in ("PRP", "PRP$") and lemmas(t.text.lower(), "NOUN")[0] in _BODY_PARTS:
             # a body-part word naming a part of a thing: "the *hands* of the clock", "the minute
             # *hand*", "the clock's hands" (but "the operator's hand" stays the agent's)
             for c in t.children:
