@@ -128,3 +128,29 @@ def test_glove_lookups():
     assert np.allclose(a, x / np.linalg.norm(x))
     assert np.array_equal(g.vector("slide"), a)
     assert float(a @ g.vector("glide")) > float(a @ g.vector("banana"))
+
+
+def test_dashes_numbers_path_verbs_and_stative_verbs():
+    # a spaced dash sets off an aside as commas do; a hyphen inside a word stays
+    assert ("lid", "hinge") in _pairs("The lid - hinged at the back - flips up.")
+    assert ("seat", "flip") in _pairs("The fold-down seat flips up.")
+    # "about" before a number means approximately: no rotation cue
+    (vn,) = parse_caption("The sash window is pushed up by about twenty centimetres.")
+    assert vn.cues == ()
+    assert parse_caption("The wheel turns around its axle.")[0].cues == ("around _", "_ axle")
+    # go / come / run with a direction word are motion; a lexicon noun before them stays the noun
+    assert _pairs("The piston goes up and down inside the cylinder.") == {("piston", "go")}
+    assert _pairs("The press lever goes down.") == {("lever", "go")}
+    assert _pairs("The cat goes through.") == set()
+    # stative verbs and verbs of sound are no motion
+    assert _pairs("The fridge hums as the freezer drawer glides out.") == {("drawer", "glide")}
+    assert _pairs("A folded flap hangs from the side of the box.") == {("flap", "fold")}
+
+
+def test_the_second_dev_set_is_dev_side_and_calibrated_on():
+    from kinograph.language.evaluation import DEV_HALVES, corpus_cases, dev_cases
+
+    assert DEV_HALVES == ("dev", "dev2") and "test" not in DEV_HALVES
+    dev2 = corpus_cases("dev2")
+    assert len(dev2) >= 200 and len(dev_cases()) == len(corpus_cases("dev")) + len(dev2)
+    assert {"nominal", "participle", "particle", "relative", "of", "ellipsis", "coordinated"} <= {c.style for c in dev2}
