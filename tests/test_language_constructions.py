@@ -154,3 +154,17 @@ def test_the_second_dev_set_is_dev_side_and_calibrated_on():
     dev2 = corpus_cases("dev2")
     assert len(dev2) >= 200 and len(dev_cases()) == len(corpus_cases("dev")) + len(dev2)
     assert {"nominal", "participle", "particle", "relative", "of", "ellipsis", "coordinated"} <= {c.style for c in dev2}
+
+
+def test_the_object_of_a_path_verb_is_the_path():
+    assert _pairs("The elevator cab ascends the shaft.") == {("cab", "ascend")}
+    assert _pairs("The carriage of the 3D printer traverses the gantry.") == {("carriage", "traverse")}
+    # a causative verb's object is still the part moved
+    assert _pairs("The servo rotates the robot's wrist.") == {("wrist", "rotate")}
+
+
+def test_a_pronoun_finds_the_subject_of_a_verb_tagged_as_a_noun():
+    # "sticks" is tagged a noun with "drawer" compounded onto it: "it" is still the drawer
+    got = _pairs("The pantry drawer sticks at first, but he wiggles it free and slides it out.")
+    assert ("drawer", "slide") in got and ("", "slide") not in {(vn.head, vn.verb) for vn in parse_caption(
+        "The pantry drawer sticks at first, but he wiggles it free and slides it out.")}

@@ -75,6 +75,7 @@ class WordLists:
     non_motion_verbs: frozenset[str]
     control_verbs: frozenset[str]
     motion_verbs: frozenset[str]  # dictionary verbs + extra motion verbs
+    path_object_verbs: frozenset[str] = frozenset()  # their object is the path: "the cab ascends the shaft"
 
 
 @lru_cache(maxsize=1)
@@ -98,6 +99,7 @@ def word_lists() -> WordLists:
         frozenset(d["non_motion_verbs"]),
         frozenset(d["control_verbs"]),
         frozenset(d["extra_motion_verbs"]) | dic.verbs | frozenset(motion_lexicon().verbs),
+        frozenset(d.get("path_object_verbs", ())),
     )
 
 

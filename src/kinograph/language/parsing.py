@@ -92,7 +92,7 @@ def load_spacy() -> Any:
 
                     # no NER (unused); the tokenizer is not read from disk: the one the English
                     # defaults build has the same rules and patterns as the model's saved one
-                    # (tests/test_language.py checks), and reading it again costs ~0.1 s
+                    # (tests/test_language_constructions.py checks); reading it again costs ~0.1 s
                     _nlp = spacy.load(SPACY_MODEL, exclude=["ner", "tokenizer"])
                 except OSError as e:
                     raise KinographError(
@@ -565,8 +565,10 @@ class _Analysis:
         first = None
         for j in range(pron.i - 1, -1, -1):
             t = self.doc[j]
-            if not self._is_noun(t) or t.dep_ == "compound" or t.lemma_.lower() == "one":
+            if not self._is_noun(t) or t.lemma_.lower() == "one":
                 continue
+            if t.dep_ == "compound" and t.head.i not in self.repaired:
+                continue  # (a modifier; but "the drawer sticks/NNS": the subject of a verb tagged as a noun)
             if self._is_agent(t):
                 if plural_pron:
                     return first
@@ -703,6 +705,11 @@ class _Analysis:
         gapped = self._gapped(v)
         if objs or gapped:
             own_subj = [c for c in kids if c.dep_ in _SUBJ_DEPS and self._is_noun(c) and not self._is_agent(c)]
+            if objs and own_subj and self.lemma(v) in self.wl.path_object_verbs:
+                # the object of a path verb is the path: "the elevator cab ascends *the shaft*"
+                subj, _ = self._resolve_all(own_subj, relcl_head)
+                if subj:
+                    return subj, False
             if objs and own_subj and all(self._after_comma(v, o) for o in objs):
                 subj, _ = self._resolve_all(own_subj, relcl_head)
                 return subj + [o for o in objs if o not in subj], False
