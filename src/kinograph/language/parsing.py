@@ -897,8 +897,11 @@ def _noun_root_subjects(an: "_Analysis", keep: list[tuple[VerbNoun, int]], taken
         for vn, vi in sorted(keep, key=lambda p: p[1]):
             if vi <= root.i or vi >= sent.end or vn.patient or not vn.noun:
                 continue
-            if not any(a.i == root.i for a in an.doc[vi].ancestors):
-                continue
+            x = an.doc[vi]
+            while x.head is not x and x.i != root.i and x.dep_ in ("appos", "conj"):
+                x = x.head
+            if x.i != root.i:
+                continue  # (the verb hangs under the noun as an apposition or conjunct only)
             keep.append((VerbNoun(an.phrase(root), an.head_lemma(root), vn.verb, vn.sentence, False, vn.cues), vi))
             taken.add(root.i)
             break
