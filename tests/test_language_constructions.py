@@ -157,7 +157,8 @@ def test_the_second_dev_set_is_dev_side_and_calibrated_on():
 
 
 def test_the_object_of_a_path_verb_is_the_path():
-    assert _pairs("The elevator cab ascends the shaft.") == {("cab", "ascend")}
+    assert _pairs("The lift car climbs the shaft.") == {("car", "climb")}
+    assert _pairs("The gondola ascends the cable.") == {("gondola", "ascend")}
     assert _pairs("The carriage of the 3D printer traverses the gantry.") == {("carriage", "traverse")}
     # a causative verb's object is still the part moved
     assert _pairs("The servo rotates the robot's wrist.") == {("wrist", "rotate")}
