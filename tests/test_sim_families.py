@@ -214,17 +214,16 @@ def test_lost_parts_are_attributed_to_the_rule_that_rejected_them():
                                                                           track=door),
                 Rejected(3, "no 1-DOF joint explains its motion (free body: hand/arm)", 20, 60, track=far),
                 Rejected(4, "few trajectories", 3, 0)]
-    assert lost_to("door", rejected, {"door": door}) == "static: moves within its pose noise"
-    assert lost_to("door", rejected[2:], {"door": door}) == NOT_PROPOSED
+    from kinograph.eval.objects import rejected_rows
+
+    rows = rejected_rows(rejected, {"door": door})
+    assert lost_to("door", rows) == "static: moves within its pose noise"
+    assert lost_to("door", rows[2:]) == NOT_PROPOSED
     demos = [{"name": f"d{i}", "family": "f", "lost_to": {"door": "static"},
               "timings": {k: 0.0 for k in ("vision", "language", "fit", "fusion")},
               **{m: {"s_v": 0, "s_s": 0, "s_h": 0, "joints": []} for m in ("vision", "caption")}} for i in range(2)]
     assert aggregate(demos)["total"]["lost_to"] == {"static": 2}
-    from kinograph.eval.objects import rejected_rows
-
-    rows = rejected_rows(rejected, {"door": door})
     assert [r["matches"] for r in rows] == [["door"], ["door"], [], []]
-    assert lost_to("door", rows, {"door": door}) == "static: moves within its pose noise"
     demos[0]["rejected"] = rows
     assert aggregate(demos)["total"]["rejections"]["short-lived"] == [1, 0]
     assert aggregate(demos)["total"]["rejections"]["few trajectories"] == [0, 1]

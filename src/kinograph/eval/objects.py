@@ -107,12 +107,10 @@ def rejected_rows(rejected, truth_parts, match: MatchConfig = MatchConfig()) -> 
     return rows
 
 
-def lost_to(truth: str, rejected, truth_parts, match: MatchConfig = MatchConfig()) -> str:
-    """Which rule lost the true part ``truth`` (one vision did not report): the rule of the rejected
-    candidate, among those whose track matches it as a found part would (:func:`map_parts`), that
-    was seen in the most frames, else :data:`NOT_PROPOSED`. ``rejected``: Rejected candidates or
-    :func:`rejected_rows`."""
-    rows = rejected if all(isinstance(r, dict) for r in rejected) else rejected_rows(rejected, truth_parts, match)
+def lost_to(truth: str, rows: list[dict[str, Any]]) -> str:
+    """Which rule lost the true part ``truth`` (one vision did not report): among the
+    :func:`rejected_rows` that match it, the rule of the one seen in the most frames, else
+    :data:`NOT_PROPOSED`."""
     hits = [r for r in rows if truth in r["matches"]]
     return max(hits, key=lambda r: r["frames_seen"])["rule"] if hits else NOT_PROPOSED
 
@@ -185,7 +183,7 @@ def evaluate_object_demo(path: str | os.PathLike, match: MatchConfig = MatchConf
                            "object": gt.object, "n_frames": demo.n_frames, "n_truth": gt.n_parts,
                            "n_vision": perception.n_parts, "caption_text": caption, "mapping": mapping,
                            "rejected": (rej := rejected_rows(perception.rejected, gt.parts, match)),
-                           "lost_to": {t: lost_to(t, rej, gt.parts) for t in gt.parts
+                           "lost_to": {t: lost_to(t, rej) for t in gt.parts
                                        if t != WORLD and t not in set(mapping.values())}}
     t["fit"] = t["fusion"] = 0.0
     if perception.n_parts:
